@@ -18,6 +18,7 @@ one (the simulated bench), is only logged for scoring, never fed to a stage.
 from __future__ import annotations
 
 import math
+import resource
 import signal
 import time
 from collections.abc import Callable
@@ -43,12 +44,16 @@ TICK_COLUMNS = (
     "true_x_mm", "true_y_mm", "true_heading_deg", "frame_true_x_mm", "frame_true_y_mm",
 )  # fmt: skip
 # Wall-clock figures per tick. start_late: tick start after its deadline; stages: wall time
-# of each; latency: newest frame's capture -> the moment its command takes effect at the
-# coils; slack: next deadline - end of the tick (< 0: overran); skipped: periods skipped
-# after it; housekeeping: gc or log writing done in its slack.
+# of each; tick_cpu: the loop thread's CPU time in the tick (far below tick: the OS ran
+# something else meanwhile); page_faults, ctx_switches: the loop thread's page faults (minor
+# + major) and context switches (voluntary + involuntary) in the tick; latency: newest
+# frame's capture -> the moment its command takes effect at the coils; slack: next deadline
+# - end of the tick (< 0: overran); skipped: periods skipped after it; housekeeping: gc or
+# log writing done in its slack.
 TIMING_COLUMNS = (
     "tick", "t_ns", "start_late_us", "camera_us", "track_us", "estimate_us", "control_us",
-    "actuate_us", "tick_us", "latency_us", "slack_us", "skipped", "housekeeping_us",
+    "actuate_us", "tick_us", "tick_cpu_us", "page_faults", "ctx_switches", "latency_us",
+    "slack_us", "skipped", "housekeeping_us",
 )  # fmt: skip
 STAGES = ("camera", "track", "estimate", "control", "actuate", "tick")
 _STATE = {n: i for i, n in enumerate(STATE_NAMES)}
@@ -249,6 +254,8 @@ class ClosedLoop:
         c = self._c
         row = self.ticks.new_row()
         trow = self.timing.new_row()
+        ru0 = resource.getrusage(resource.RUSAGE_THREAD)
+        cpu0 = time.thread_time_ns()
         t0 = pc()
         t1 = t2 = t3 = t4 = -1
         row[c["tick"]] = self.ticks.n - 1
@@ -334,6 +341,8 @@ class ClosedLoop:
             self._zero_row(row)
         row[c["state"]] = _STATE[self.safety.state.value]
         t5 = pc()
+        cpu5 = time.thread_time_ns()
+        ru5 = resource.getrusage(resource.RUSAGE_THREAD)
 
         try:  # scoring only: never fed back, but a failure here is a fault like any other
             if self.dev.truth is not None:
@@ -359,6 +368,9 @@ class ClosedLoop:
         trow[tc["control_us"]] = (t4 - t3) / 1e3 if t4 >= 0 else _NAN
         trow[tc["actuate_us"]] = (t5 - t4) / 1e3 if t4 >= 0 else _NAN
         trow[tc["tick_us"]] = (t5 - t0) / 1e3
+        trow[tc["tick_cpu_us"]] = (cpu5 - cpu0) / 1e3
+        trow[tc["page_faults"]] = ru5.ru_minflt - ru0.ru_minflt + ru5.ru_majflt - ru0.ru_majflt
+        trow[tc["ctx_switches"]] = ru5.ru_nvcsw - ru0.ru_nvcsw + ru5.ru_nivcsw - ru0.ru_nivcsw
         trow[tc["latency_us"]] = latency_us
 
     def _zero_row(self, row: np.ndarray) -> None:

@@ -17,6 +17,11 @@ ends at the path's end. DIR receives:
                     as an image, with the histograms)
     config.toml, events.log, ticks.csv, timing.csv   the run's own log
 
+Before the loop, tools.latency_probe measures the machine on its own for --probe-s s (30 by
+default): how long the OS or the hypervisor takes a CPU away from a real-time thread. Each
+missed deadline is attributed (late start, off CPU, or the stage that ran long), and the
+report says whether the machine alone stalls longer than the loop's slack.
+
 Targets (issue 5): zero deadline misses, jitter p99 <= 0.5 ms, tick compute p99 <= 4 ms.
 Exit code 0 when every target is met, 1 when one is not (or the run ended SAFE), 2 on bad
 input.
@@ -42,6 +47,7 @@ from firmware_host.config import ConfigError
 from firmware_host.loop import STAGES, ClosedLoop, LoopResult
 from firmware_host.runlog import RunLog
 from servo import PathFollower, SpeedModel
+from tools import latency_probe
 
 TARGETS = {"deadline_misses_max": 0, "jitter_p99_ms_max": 0.5, "tick_p99_ms_max": 4.0}
 
@@ -158,6 +164,7 @@ def analyse(result: LoopResult, cfg, targets: dict[str, float]) -> dict[str, obj
         "latency_ms": _pct(tm.col("latency_us") / 1e3),
         "slack_ms": _pct(tm.col("slack_us") / 1e3),
         "housekeeping_ms": _pct(tm.col("housekeeping_us") / 1e3),
+        "misses_by_cause": miss_causes(result, cfg.timing),
         "final_state": result.state.value,
         "safe_reason": result.reason,
         "realtime": result.realtime,
@@ -165,6 +172,53 @@ def analyse(result: LoopResult, cfg, targets: dict[str, float]) -> dict[str, obj
         "verdict": verdict,
         "pass": all(verdict.values()),
     }
+
+
+def miss_causes(result: LoopResult, timing, listed: int = 50) -> dict[str, object]:
+    """Who lost each missed deadline, from the timing rows of the ticks that overran.
+
+    late start   the tick started so late that most of its lateness came before it ran: the
+                 loop's thread was not running when its deadline came (OS or machine)
+    off CPU      the tick ran long but the thread's CPU time in it was under half its wall
+                 time: the OS ran something else in the middle of the tick
+    long tick    the tick ran long on CPU time; the row names the stages over their budget,
+                 and the page faults and context switches in it. With neither, either the
+                 code took that long or the machine stopped the CPU while it ran (a hypervisor
+                 pause is charged to the running thread; tools.latency_probe measures those)
+    """
+    tm = result.timing
+    col = tm.col
+    rows = np.flatnonzero(col("skipped") > 0)
+    causes: dict[str, int] = {}
+    ticks = []
+    for i in rows:
+        late, tick, cpu = (float(col(k)[i]) for k in ("start_late_us", "tick_us", "tick_cpu_us"))
+        if late >= tick:
+            cause = "late start"
+        elif np.isfinite(cpu) and cpu < 0.5 * tick:
+            cause = "off CPU"
+        else:
+            cause = "long tick"
+        over = {
+            s: round(float(col(f"{s}_us")[i]) / 1e3, 3)
+            for s in STAGES[:-1]
+            if col(f"{s}_us")[i] > timing.budget_ms(s) * 1e3
+        }
+        causes[cause] = causes.get(cause, 0) + int(col("skipped")[i])
+        if len(ticks) < listed:
+            ticks.append({
+                "tick": int(col("tick")[i]),
+                "t_s": round(float(col("t_ns")[i]) / 1e9, 3),
+                "start_late_ms": round(late / 1e3, 3),
+                "tick_ms": round(tick / 1e3, 3),
+                "tick_cpu_ms": round(cpu / 1e3, 3),
+                "stages_over_budget_ms": over,
+                "page_faults": int(col("page_faults")[i]),
+                "ctx_switches": int(col("ctx_switches")[i]),
+                "skipped": int(col("skipped")[i]),
+                "cause": cause,
+            })  # fmt: skip
+    return {"by_cause": causes, "ticks": ticks}
 
 
 def _hist(ax, v: np.ndarray, label: str, color: str, limit: float | None = None) -> None:
@@ -250,8 +304,31 @@ def report_lines(a: dict, args, machine: dict) -> list[str]:
         _row("slack", a["slack_ms"]),
         _row("housekeeping (gc, log)", a["housekeeping_ms"]),
         "",
-        f"Overruns {a['overruns']}, longest miss streak {a['longest_miss_streak']}.",
+        f"Overruns {a['overruns']}, longest miss streak {a['longest_miss_streak']}. "
+        "Missed deadlines by cause: "
+        + (", ".join(f"{k} {n}" for k, n in a["misses_by_cause"]["by_cause"].items()) or "none")
+        + " (audit.json lists the ticks).",
         "",
+    ]
+    p = a.get("machine_probe")
+    if p is not None:
+        lines += [
+            f"Machine probe ({p['duration_s']} s before the run, tools.latency_probe: one "
+            "SCHED_FIFO clock-reading thread per CPU, no loop): "
+            + latency_probe.summary_line(p)
+            + ".",
+            "",
+        ]
+        if p["stalls_over_loop_slack"] and a["deadline_misses"]:
+            lines += [
+                "The machine on its own stalled longer than the loop's slack "
+                f"({p['loop_slack_ms']} ms = period - tick p99) {p['stalls_over_loop_slack']} "
+                f"times in {p['duration_s']} s: each such stall can cost a deadline whatever the "
+                "loop does, so misses at this rate are the machine's, and a zero-miss audit "
+                "needs a machine that does not stall (bare metal, an isolated core).",
+                "",
+            ]
+    lines += [
         "Machine: " + ", ".join(f"{k} {v}" for k, v in machine.items()),
         "",
         "Real-time measures: " + "; ".join(a["realtime"].get("notes", ["none (virtual clock)"])),
@@ -298,7 +375,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jitter-p99-ms", type=float, default=TARGETS["jitter_p99_ms_max"])
     ap.add_argument("--tick-p99-ms", type=float, default=TARGETS["tick_p99_ms_max"])
     ap.add_argument("--max-misses", type=int, default=TARGETS["deadline_misses_max"])
+    ap.add_argument(
+        "--probe-s",
+        type=float,
+        default=30.0,
+        help="run tools.latency_probe this long before the loop (0: no probe; default 30)",
+    )
     args = ap.parse_args(argv)
+    if not (args.probe_s == 0 or 1.0 <= args.probe_s <= 3600.0):
+        print("timing_audit: --probe-s must be 0 or within 1 ... 3600 s", file=sys.stderr)
+        return 2
     targets = {
         "deadline_misses_max": args.max_misses,
         "jitter_p99_ms_max": args.jitter_p99_ms,
@@ -319,6 +405,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"timing_audit: {e}", file=sys.stderr)
         return 2
+    probe = None
+    if args.probe_s > 0:  # the machine on its own, before the loop shares it
+        log.event(f"machine probe: tools.latency_probe for {args.probe_s} s on every CPU")
+        probe = latency_probe.run_probe(args.probe_s)
     load_before = os.getloadavg()
     cpu_before = _cpu_times()
     ru0 = resource.getrusage(resource.RUSAGE_SELF)
@@ -339,6 +429,10 @@ def main(argv: list[str] | None = None) -> int:
     if render:
         a["camera_render_ms"] = _pct(np.asarray(render, dtype=np.float64) / 1e6)
     a["machine"] = machine
+    if probe is not None:
+        tick_p99 = a["stage_ms"]["tick"].get("p99", 0.0)
+        a["machine_probe"] = latency_probe.summarize(probe, result.period_ns / 1e6, tick_p99)
+        a["machine_probe"]["duration_s"] = args.probe_s
     a["command"] = " ".join(["python -m tools.timing_audit", *(argv or sys.argv[1:])])
     (out / "audit.json").write_text(json.dumps(a, indent=2) + "\n")
     write_histograms(result, a, out)

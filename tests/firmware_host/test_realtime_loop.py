@@ -90,6 +90,19 @@ def test_every_stage_p99_is_within_its_budget(rt_run):
         assert np.percentile(v, 99) <= cfg.timing.budget_ms(stage), stage
 
 
+def test_each_tick_logs_its_cpu_time_page_faults_and_context_switches(rt_run):
+    _, _, _, result = rt_run
+    tick, cpu = result.timing.col("tick_us"), result.timing.col("tick_cpu_us")
+    faults, switches = result.timing.col("page_faults"), result.timing.col("ctx_switches")
+    assert np.isfinite(cpu).all() and (cpu > 0).all()
+    # CPU time is spent within the tick's wall time: the two clocks are read a few us apart
+    # (~5 us here); a machine stall between those reads is charged to the thread, now and then
+    assert np.percentile(cpu - tick, 99) <= 50.0
+    assert np.median(cpu) >= 0.5 * np.median(tick)  # the loop thread ran its own ticks
+    for v in (faults, switches):
+        assert np.isfinite(v).all() and (v >= 0).all() and (v == np.round(v)).all()
+
+
 def test_deadline_misses_are_at_most_a_tenth_of_a_percent(rt_run):
     _, s, _, result = rt_run
     assert result.deadline_misses <= 0.001 * result.periods

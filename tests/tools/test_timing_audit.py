@@ -4,6 +4,7 @@ one short real run at 168 Hz through the command line."""
 from __future__ import annotations
 
 import json
+import os
 import tomllib
 
 import numpy as np
@@ -13,7 +14,7 @@ from firmware_host.bench_config import BenchConfig
 from firmware_host.loop import TICK_COLUMNS, TIMING_COLUMNS, LoopResult
 from firmware_host.runlog import TickTable
 from firmware_host.safety import State
-from tools.timing_audit import TARGETS, Laps, analyse, main
+from tools.timing_audit import TARGETS, Laps, analyse, main, miss_causes
 
 CONFIG = "configs/sim.toml"
 
@@ -69,6 +70,43 @@ def test_one_miss_or_a_safe_end_fails_the_audit():
     assert not safe["pass"] and not safe["verdict"]["ran_to_the_end"]
 
 
+def test_each_missed_deadline_is_put_down_to_a_late_start_off_cpu_or_a_long_tick():
+    n = 10
+    r = result_with(np.full(n, 3.0), np.full(n, 1500.0), misses=6)
+    tm = r.timing
+    col = tm.index
+    tm.data[:, col["tick_cpu_us"]] = 1500.0
+    tm.data[:, col["page_faults"]] = 0.0
+    tm.data[:, col["ctx_switches"]] = 0.0
+    tm.data[:, col["skipped"]] = 0.0
+    tm.data[:, col["t_ns"]] = np.arange(n) * 10_000_000.0
+
+    def overrun(i, late_us, stages_us, cpu_us, skipped, faults=0.0):
+        row = tm.data[i]
+        row[col["start_late_us"]] = late_us
+        for s, v in zip(("camera", "track", "estimate", "control", "actuate"), stages_us,
+                        strict=True):  # fmt: skip
+            row[col[f"{s}_us"]] = v
+        row[col["tick_us"]] = sum(stages_us)
+        row[col["tick_cpu_us"]] = cpu_us
+        row[col["skipped"]] = skipped
+        row[col["page_faults"]] = faults
+
+    overrun(2, 12_000.0, (300, 600, 200, 50, 50), 1200.0, 1)  # woke 12 ms late
+    overrun(5, 2.0, (300, 14_000, 200, 50, 50), 900.0, 2)  # 14.6 ms tick, 0.9 ms of CPU
+    overrun(7, 1.0, (23_000, 15_000, 200, 50, 50), 38_300.0, 3, faults=4)
+    m = miss_causes(r, BenchConfig().timing)
+    assert m["by_cause"] == {"late start": 1, "off CPU": 2, "long tick": 3}
+    assert [(t["tick"], t["t_s"], t["skipped"]) for t in m["ticks"]] == [
+        (2, 0.02, 1), (5, 0.05, 2), (7, 0.07, 3)]  # fmt: skip
+    last = m["ticks"][2]
+    # camera (1 ms budget) and track (2 ms budget) ran over; the others did not
+    assert last["stages_over_budget_ms"] == {"camera": 23.0, "track": 15.0}
+    assert (last["tick_ms"], last["tick_cpu_ms"], last["page_faults"]) == (38.3, 38.3, 4)
+    assert miss_causes(r, BenchConfig().timing, listed=1)["ticks"][0]["tick"] == 2
+    assert analyse(r, BenchConfig(), TARGETS)["misses_by_cause"] == m
+
+
 class _Follower:
     def __init__(self, steps_per_lap: int) -> None:
         self.n = steps_per_lap
@@ -107,7 +145,8 @@ def test_an_audit_at_168_hz_runs_the_camera_at_168_fps_and_writes_every_file(tmp
     out = tmp_path / "a168"
     # a stall of the shared machine must not end the run early: the timing is under test
     wide = ["--set", "safety.tick_hard_limit_ms=1000", "--set", "safety.stale_frame_s=1.0"]
-    rc = main(["--config", CONFIG, "--rate", "168", "--duration", "3", "--out", str(out), *wide])
+    rc = main(["--config", CONFIG, "--rate", "168", "--duration", "3", "--out", str(out),
+               "--probe-s", "1", *wide])  # fmt: skip
     a = json.loads((out / "audit.json").read_text())
     assert rc == (0 if a["pass"] else 1)
     cfg = tomllib.loads((out / "config.toml").read_text())
@@ -127,3 +166,10 @@ def test_an_audit_at_168_hz_runs_the_camera_at_168_fps_and_writes_every_file(tmp
     report = (out / "report.md").read_text()
     assert report.startswith("# Timing audit: " + ("PASS" if a["pass"] else "FAIL"))
     assert "jitter p99 <= 0.5 ms" in report
+    # the machine probe ran first, on every CPU, and its slack is the loop's
+    p = a["machine_probe"]
+    assert p["duration_s"] == 1.0 and len(p["cpus"]) == len(os.sched_getaffinity(0))
+    tick_p99 = a["stage_ms"]["tick"]["p99"]
+    assert p["loop_slack_ms"] == pytest.approx(1e3 / 168.0 - tick_p99, abs=1e-3)
+    assert "Machine probe (1.0 s before the run" in report
+    assert "Missed deadlines by cause:" in report
