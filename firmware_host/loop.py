@@ -309,6 +309,7 @@ class ClosedLoop:
                 fault = (
                     self.wd.tracking(deadline_ns, meas)
                     or self.wd.pose(pose)
+                    or self.wd.progress(deadline_ns, out.s_mm)
                     or self.wd.running_time(self.dev.clock.now_ns() - deadline_ns)
                 )
             if fault is None and not done:

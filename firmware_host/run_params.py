@@ -55,6 +55,17 @@ class SafetyParams:
     tick_hard_limit_ms: float = param(
         25.0, "ms", 0.1, 10000.0, "one tick ending later than this after its deadline -> SAFE"
     )
+    progress_timeout_s: float = param(
+        10.0,
+        "s",
+        0.1,
+        36000.0,
+        "progress along the path under progress_min_mm for this long -> SAFE (a swimmer "
+        "stuck on the wall or on debris, or one that never lines up at a corner)",
+    )
+    progress_min_mm: float = param(
+        0.5, "mm", 0.01, 100.0, "the least advance along the path that counts as progress"
+    )
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,9 @@ Conditions ([safety] in the config):
     tracker lost     lost since the capture of the first lost frame, for longer than
                      lost_timeout_s (any tracked frame ends the episode)
     region           the pose outside region_radius_mm of the dish centre, or not finite
+    no progress      the swimmer's progress along the path (the servo's s) has not gained
+                     progress_min_mm over its lowest value since the last gain for longer
+                     than progress_timeout_s: stuck, or turning at a corner without end
     hard limit       a tick still running tick_hard_limit_ms after its deadline
     miss streak      max_miss_streak consecutive ticks that overran their period
 
@@ -33,6 +36,7 @@ class Watchdog:
         self.lost_timeout_ns = round(params.lost_timeout_s * 1e9)
         self.hard_limit_ns = round(params.tick_hard_limit_ms * 1e6)
         self.region_r2_mm2 = params.region_radius_mm**2
+        self.progress_timeout_ns = round(params.progress_timeout_s * 1e9)
         self.start(0)
 
     def start(self, t_ns: int, last_seq: int = -1, last_frame_t_ns: int | None = None) -> None:
@@ -41,6 +45,8 @@ class Watchdog:
         self._seq = int(last_seq)
         self._frame_t_ns = last_frame_t_ns
         self._lost_since_ns: int | None = None
+        self._progress_ns = int(t_ns)  # when the progress last gained progress_min_mm
+        self._s_low_mm = math.inf  # the lowest progress since then
 
     def frame(self, now_ns: int, frame: Frame | None) -> str | None:
         """A tick's camera result (None: no new frame). RT-safe."""
@@ -87,6 +93,24 @@ class Watchdog:
             return (
                 f"swimmer outside the allowed region: ({x:.1f}, {y:.1f}) mm, "
                 f"radius {self.p.region_radius_mm} mm"
+            )
+        return None
+
+    def progress(self, now_ns: int, s_mm: float) -> str | None:
+        """The servo's progress along the path this tick. A gain of progress_min_mm over the
+        lowest value since the last gain restarts the clock; falling back (noise, a drift, a
+        path begun again) only lowers that mark, so a swimmer jostled back and forth in place
+        still trips. RT-safe."""
+        if s_mm > self._s_low_mm + self.p.progress_min_mm:
+            self._progress_ns = now_ns
+            self._s_low_mm = s_mm
+        elif s_mm < self._s_low_mm:
+            self._s_low_mm = s_mm
+        idle = now_ns - self._progress_ns
+        if idle > self.progress_timeout_ns:
+            return (
+                f"no progress along the path for {idle / 1e9:.2f} s (> "
+                f"{self.p.progress_timeout_s} s; s = {s_mm:.2f} mm)"
             )
         return None
 

@@ -15,6 +15,8 @@ tick it happened in. On a virtual clock a fault fires at the same tick every run
                                     (deadline misses, a tick over the hard limit)
                           "push"    the true swimmer is moved push_mm outward per read
                                     (it leaves the allowed region)
+                          "hold"    the true swimmer is held where it was when the fault
+                                    began, free to turn (stuck on debris: no progress)
                           "signal"  the process sends itself signum once (SIGINT/SIGTERM)
                           "none"    no fault (a wrapper that only watches the start)
     FaultyCoils           passes writes through and starts the trigger's after_start
@@ -54,7 +56,7 @@ class Trigger:
         return self.at_ns is not None and self.clock.now_ns() >= self.at_ns
 
 
-CAMERA_FAULTS = ("freeze", "stale", "error", "blank", "stall", "push", "signal", "none")
+CAMERA_FAULTS = ("freeze", "stale", "error", "blank", "stall", "push", "hold", "signal", "none")
 
 
 class FaultyCamera:
@@ -77,8 +79,8 @@ class FaultyCamera:
             raise ValueError(f"unknown camera fault {kind!r}; one of {', '.join(CAMERA_FAULTS)}")
         if kind == "blank" and blank_image is None:
             raise ValueError("a blank fault needs blank_image (e.g. the scene's background)")
-        if kind == "push" and swimmer is None:
-            raise ValueError("a push fault needs the bench's swimmer (SimBench.swimmer)")
+        if kind in ("push", "hold") and swimmer is None:
+            raise ValueError(f"a {kind} fault needs the bench's swimmer (SimBench.swimmer)")
         self.camera = camera
         self.trigger = trigger
         self.clock = trigger.clock
@@ -92,6 +94,7 @@ class FaultyCamera:
         self.fired_ns: int | None = None
         self.fired_reads = 0
         self._last: Frame | None = None
+        self._held: tuple[float, float] | None = None
 
     def open(self) -> None:
         self.camera.open()
@@ -136,6 +139,12 @@ class FaultyCamera:
             ux, uy = (s.x_mm / r, s.y_mm / r) if r > 0.0 else (1.0, 0.0)
             s.x_mm += self.push_mm * ux
             s.y_mm += self.push_mm * uy
+            return self.camera.read()
+        if k == "hold":
+            s = self.swimmer.state
+            if self._held is None:
+                self._held = (s.x_mm, s.y_mm)
+            s.x_mm, s.y_mm = self._held
             return self.camera.read()
         f = self.camera.read()  # blank: the frame's timing, without the swimmer
         return None if f is None else Frame(self.blank_image.copy(), f.t_ns, f.seq)

@@ -58,6 +58,12 @@ FAULTS = {
         "tick over the hard limit",
     ),
     "region": ("push", {"push_mm": 0.4}, ["safety.region_radius_mm=24"], "outside the allowed"),
+    "no progress": (
+        "hold",
+        {},
+        ["safety.progress_timeout_s=0.5", "safety.progress_min_mm=0.1"],
+        "no progress along the path",
+    ),
     "coil error": ("none", {}, [], "coil driver error: OSError"),
     "exception": ("none", {}, [], "exception in estimate: RuntimeError"),
     "SIGTERM": ("signal", {}, [], "signal SIGTERM"),
@@ -107,7 +113,7 @@ def run_with_fault(out: Path, monkeypatch, kind: str, *, realtime: bool) -> Faul
         args = dict(kw)
         if cam_kind == "blank":
             args["blank_image"] = bench.renderer.scene.background_u8
-        if cam_kind == "push":
+        if cam_kind in ("push", "hold"):
             args["swimmer"] = bench.swimmer
         assert cam_kind in CAMERA_FAULTS
         made["camera"] = dev.camera = FaultyCamera(dev.camera, trig, cam_kind, **args)
@@ -159,6 +165,17 @@ def expected_safe_row(run: FaultRun, cfg_safety) -> int:
         )
     if run.kind == "miss streak":
         return k + cfg_safety.max_miss_streak - 1
+    if run.kind == "no progress":  # the watchdog's rule, on the logged progress s
+        s_mm = c["s_mm"]
+        low, since = math.inf, None
+        for i in range(len(t)):
+            if s_mm[i] > low + cfg_safety.progress_min_mm:
+                low, since = s_mm[i], t[i]
+            elif s_mm[i] < low:
+                low = s_mm[i]
+            if since is not None and t[i] - since > cfg_safety.progress_timeout_s * 1e9:
+                return i
+        raise AssertionError("the logged progress never stalls for the timeout")
     if run.kind == "region":
         r = np.hypot(c["est_x_mm"], c["est_y_mm"])
         return int(np.flatnonzero(r > cfg_safety.region_radius_mm)[0])

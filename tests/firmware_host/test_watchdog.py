@@ -71,6 +71,33 @@ def test_tracker_lost_is_timed_from_the_first_lost_capture_and_any_track_ends_it
     assert wd.tracking(300 * MS, None) is None  # the episode ended
 
 
+def test_no_progress_trips_once_the_path_has_not_advanced_for_the_timeout():
+    wd = Watchdog(SafetyParams(progress_timeout_s=1.0, progress_min_mm=0.5))
+    wd.start(0)
+    assert wd.progress(100 * MS, 0.0) is None
+    assert wd.progress(600 * MS, 0.4) is None  # +0.4 mm: not yet progress
+    assert wd.progress(1000 * MS, 0.45) is None  # exactly 1 s since the start
+    assert "no progress along the path for 1.00 s" in wd.progress(1000 * MS + 1, 0.45)
+    assert wd.progress(1100 * MS, 0.51) is None  # +0.51 mm over the lowest: the clock restarts
+    assert wd.progress(2100 * MS, 0.9) is None
+    assert "(> 1.0 s; s = 0.90 mm)" in wd.progress(2100 * MS + 1, 0.9)
+
+
+def test_jostling_back_and_forth_in_place_is_no_progress_but_a_restarted_path_is():
+    wd = Watchdog(SafetyParams(progress_timeout_s=1.0, progress_min_mm=0.5))
+    wd.start(0)
+    wd.progress(0, 10.0)
+    for k in range(1, 10):  # 10.0, 9.7, 10.0, 9.7 ...: never 0.5 mm over the lowest (9.7)
+        assert wd.progress(k * 100 * MS, 9.7 if k % 2 else 10.1) is None
+    assert wd.progress(1001 * MS, 10.1) is not None
+    wd = Watchdog(SafetyParams(progress_timeout_s=1.0, progress_min_mm=0.5))
+    wd.start(0)
+    wd.progress(0, 80.0)  # the end of a lap ...
+    wd.progress(900 * MS, 0.0)  # ... and the path begun again: only the mark falls
+    assert wd.progress(950 * MS, 0.6) is None  # and the new lap's progress counts
+    assert wd.progress(1900 * MS, 0.7) is None
+
+
 def test_region_and_a_non_finite_pose_trip():
     wd = Watchdog(SafetyParams(region_radius_mm=10.0))
     assert wd.pose(Pose(0, 6.0, 8.0, 0.0)) is None  # exactly on the radius
