@@ -41,6 +41,7 @@ TICK_COLUMNS = (
     "est_x_mm", "est_y_mm", "est_heading_deg",
     "ref_x_mm", "ref_y_mm", "ref_heading_deg", "s_mm", "cross_track_mm", "heading_err_deg",
     "phase", "b_gauss", "f_hz", "direction_deg", "i_x_amp", "i_y_amp", "i_z_amp",
+    "sense_x_amp", "sense_y_amp", "sense_z_amp",
     "true_x_mm", "true_y_mm", "true_heading_deg", "frame_true_x_mm", "frame_true_y_mm",
 )  # fmt: skip
 # Wall-clock figures per tick. start_late: tick start after its deadline; stages: wall time
@@ -148,6 +149,8 @@ class ClosedLoop:
         self._flushed = 0
         self._slack_min_ns = round(self.tp.slack_min_ms * 1e6)
         self._realtime = False
+        # a driver that senses its currents (NI current sense, the simulated coils)
+        self._sense = getattr(devices.coils, "measured_amp_a", None)
 
     def _alloc_tables(self, period_ns: int) -> None:
         rows = int(self.rp.duration_s * 1e9 / period_ns) + 2
@@ -326,10 +329,15 @@ class ClosedLoop:
                     row[c["f_hz"]] = cmd.f_hz
                     row[c["direction_deg"]] = cmd.direction_rad * _DEG
                     row[c["i_x_amp"]], row[c["i_y_amp"]], row[c["i_z_amp"]] = currents.amp_a
+            if self._sense is not None and fault is None:  # what the coils carry now
+                stage = "coil sense"
+                amp = self._sense()
+                if amp is not None:
+                    row[c["sense_x_amp"]], row[c["sense_y_amp"]], row[c["sense_z_amp"]] = amp
         except Exception as e:  # any exception -> SAFE, in this tick
             if stage == "camera":
                 fault = f"camera error: {type(e).__name__}: {e}"
-            elif stage == "coil write":
+            elif stage in ("coil write", "coil sense"):
                 fault = f"coil driver error: {type(e).__name__}: {e}"
             else:
                 fault = f"exception in {stage}: {type(e).__name__}: {e}"

@@ -10,6 +10,8 @@ Definitions (README "Figures"):
   time over it.
 - track_center_rms_mm: the tracker's measurement against where the body truly is in each
   frame (at its capture time, the body's side-to-side wobble included).
+- coil_sense: the coils' sensed current amplitude against the command they carry, per axis
+  (null when the coil driver senses no current).
 """
 
 from __future__ import annotations
@@ -56,6 +58,33 @@ def _turn_phases(phase: np.ndarray, dt_s: float) -> list[tuple[int, int]]:
     if start is not None:
         spans.append((start, len(phase)))
     return spans
+
+
+def coil_sense(t) -> dict | None:
+    """Sensed against commanded current amplitude per axis (None: the driver senses none).
+
+    The sense of tick k is what the coils carry when it is read, i.e. the command of tick
+    k - 1 (written a period earlier); pairs are taken while both ticks drove the coils and
+    that command was at least 0.1 A. ratio_p50: median sensed / commanded; error_p99_a: p99
+    of |sensed - commanded|."""
+    out = {}
+    running = t.col("state") == 2
+    for ax in ("x", "y", "z"):
+        sense = t.col(f"sense_{ax}_amp")
+        if not np.isfinite(sense).any():
+            return None
+        cmd = t.col(f"i_{ax}_amp")
+        c, m = cmd[:-1], sense[1:]
+        ok = running[:-1] & running[1:] & np.isfinite(c) & np.isfinite(m) & (c >= 0.1)
+        if not ok.any():
+            out[ax] = {"pairs": 0}
+            continue
+        out[ax] = {
+            "pairs": int(ok.sum()),
+            "ratio_p50": round(float(np.median(m[ok] / c[ok])), 4),
+            "error_p99_a": round(float(np.percentile(np.abs(m[ok] - c[ok]), 99.0)), 4),
+        }
+    return out
 
 
 def compute(result: LoopResult, path, *, seed: int, rate_hz: float, ideal_time_s: float) -> dict:
@@ -122,6 +151,7 @@ def compute(result: LoopResult, path, *, seed: int, rate_hz: float, ideal_time_s
         "stage_ms": {s: _stats(tm.col(f"{s}_us") / 1e3) for s in STAGES},
         "start_late_ms": _stats(tm.col("start_late_us") / 1e3, p999=True),
         "latency_ms": _stats(tm.col("latency_us") / 1e3, p999=True),
+        "coil_sense": coil_sense(t),
     }
     return summary
 

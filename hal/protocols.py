@@ -39,6 +39,10 @@ class Camera(Protocol):
 
 @runtime_checkable
 class CoilDriver(Protocol):
+    """Three coil currents. A driver that senses the currents it drives (NI current sense,
+    the simulated coils) also offers measured_amp_a() -> (x, y, z) amplitude in A, or None
+    while it has no measurement yet; the loop logs it each tick next to the command."""
+
     def open(self) -> None:
         """Connect and configure; outputs stay at zero. Not RT-safe."""
         ...

@@ -66,7 +66,7 @@ class SimBench:
             params.swimmer, params.disturbance, params.dish_radius_mm, start_pose, rng_swimmer
         )
         self.coil_model = CoilModel(params.amplifiers, coil_cal)
-        self.coils = SimCoilDriver(self._advance)
+        self.coils = SimCoilDriver(self._advance, sense=lambda: self.coil_model.i_amp)
         self.renderer = SwimmerRenderer(
             params.camera, params.swimmer, camera_cal, params.dish_radius_mm, rng_scene, features
         )

@@ -27,8 +27,13 @@ def _nothing() -> None:
 class SimCoilDriver:
     """hal.CoilDriver for the simulated bench."""
 
-    def __init__(self, advance: Callable[[], None] = _nothing) -> None:
+    def __init__(
+        self,
+        advance: Callable[[], None] = _nothing,
+        sense: Callable[[], tuple[float, float, float]] | None = None,
+    ) -> None:
         self._advance = advance  # brings the world up to clock.now_ns() before a change
+        self._sense = sense  # the coils' actual current amplitudes (the bench's coil model)
         self.is_open = False
         self.is_armed = False
         self.last_command: SinusoidSet = SinusoidSet.zero()  # last command written (or zero)
@@ -77,6 +82,14 @@ class SimCoilDriver:
         pend.append((t_apply_ns, currents, env))
         self.last_command = currents
         self.writes += 1
+
+    def measured_amp_a(self) -> tuple[float, float, float] | None:
+        """The coils' current amplitude per axis now, A, as a current sense would read it
+        (None without a sense). RT-safe."""
+        if self._sense is None:
+            return None
+        self._advance()
+        return self._sense()
 
     def safe(self) -> None:
         """Zero every output now and disarm. Never raises; idempotent."""

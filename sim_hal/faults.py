@@ -174,6 +174,10 @@ class FaultyCoils:
             raise OSError("amplifier: over-temperature (injected)")
         self.coils.write(currents, t_apply_ns)
 
+    def measured_amp_a(self):
+        sense = getattr(self.coils, "measured_amp_a", None)
+        return None if sense is None else sense()
+
     def safe(self) -> None:
         self.coils.safe()
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from firmware_host.session import execute, resolve_config
@@ -28,6 +29,19 @@ def test_reference_scenario_completes_the_path_within_the_issue_bounds(runs, pat
     assert s["track_center_rms_mm"] < 0.1  # 1 px
     assert s["deadline_misses"] == 0
     assert json.loads((run_dir / "summary.json").read_text()) == s
+
+
+def test_the_sensed_coil_currents_are_logged_and_follow_the_command(runs):
+    s, _, result = runs["N"]
+    t = result.ticks
+    running = t.col("state") == 2
+    for ax in ("x", "y", "z"):
+        sense = t.col(f"sense_{ax}_amp")[running]
+        assert np.isfinite(sense).all() and (sense >= 0.0).all()
+        cs = s["coil_sense"][ax]
+        # the simulated amplifiers follow the command within their bandwidth (~1 % at 11 Hz)
+        assert cs["pairs"] > 1000 and abs(cs["ratio_p50"] - 1.0) < 0.01, (ax, cs)
+        assert cs["error_p99_a"] < 0.05
 
 
 @pytest.mark.parametrize("path", ["O", "N"])

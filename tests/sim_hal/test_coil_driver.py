@@ -113,3 +113,19 @@ def test_safe_on_the_bench_lets_the_currents_decay_and_the_swimmer_stop():
     b.clock.advance(20_000_000)  # tens of loop time constants
     off = b.truth()
     assert max(off.i_amp) < 1e-6 and off.b_gauss < 1e-4 and off.speed_mm_s == 0.0
+
+
+def test_the_sense_reads_the_coils_actual_current_on_the_bench_and_none_without_one():
+    assert SimCoilDriver().measured_amp_a() is None
+    b = make_bench()
+    assert b.coils.measured_amp_a() == (0.0, 0.0, 0.0)
+    cmd = COIL_CAL.currents_for(FieldCommand(60.0, 11.0, 0.6))
+    b.coils.write(cmd, 0)
+    b.clock.advance(1_000_000)  # 1 ms: the amplifiers are still slewing
+    rising = b.coils.measured_amp_a()
+    assert rising == b.truth().i_amp  # the world was brought up to now first
+    b.clock.advance(200_000_000)
+    settled = b.coils.measured_amp_a()
+    for r, m, c in zip(rising, settled, cmd.amp_a, strict=True):
+        assert r < m  # the current rose over the 200 ms
+        assert m == pytest.approx(c, rel=0.01)  # and follows the command once settled
