@@ -178,7 +178,7 @@ class ClosedLoop:
         x_mm, y_mm = self.cam_map.to_mm(*r.center)
         heading = heading_hint_rad
         if r.heading is not None:
-            h = self.cam_map.heading_to_mm(r.heading)
+            h = self.cam_map.heading_to_mm(r.heading, r.center)
             # The body is symmetric end to end: take the branch nearest the path's start.
             if abs(wrap_angle(h - heading_hint_rad)) > math.pi / 2:
                 h = wrap_angle(h + math.pi)
@@ -237,7 +237,7 @@ class ClosedLoop:
         x_mm, y_mm = self.cam_map.to_mm(*r.center)
         h = None
         if r.heading is not None:
-            h = self.cam_map.heading_to_mm(r.heading)
+            h = self.cam_map.heading_to_mm(r.heading, r.center)
             # The body is symmetric end to end: the image gives its axis; the direction
             # of travel is the branch nearest the filter's heading.
             if abs(wrap_angle(h - p.heading_rad)) > 0.5 * math.pi:

@@ -12,7 +12,8 @@ Image: --image FILE (a picture, or a video whose first --frames frames are avera
 noise). Target (tools.camera_geometry):
   --checkerboard COLSxROWS --square-mm S: inner corners; scale, rotation and origin (the
     board's centre, or --origin-px, e.g. the dish centre from a rim calibration), plus the
-    radial lens distortion k1 (reported; `run` does not undistort yet).
+    radial lens distortion k1 (written with the map: `run` maps through the lens model;
+    --no-lens fits an ideal lens).
   --rim-diameter-mm D: the dish's circular edge (its inner wall by default); scale and
     origin = the dish centre; rotation from --rotation-deg (a circle has none).
 The camera must see the target as it sees the swimmer: same ROI, focus and height (put the
@@ -27,6 +28,7 @@ it; --report FILE writes every figure as JSON. Exit codes: 0 done, 1 target not 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import re
@@ -118,6 +120,13 @@ def section_text(fit: SimilarityFit, what: str, lens_line: str | None = None) ->
         f"v0_px = {c.v0_px!r}",
         f"rotation_rad = {c.rotation_rad!r}   # {math.degrees(c.rotation_rad):.4f} deg",
     ]
+    if c.has_lens:
+        lines += [
+            f"lens_f_px = {c.lens_f_px!r}   # focal length fixed, not fitted (one view)",
+            f"lens_cx_px = {c.lens_cx_px!r}",
+            f"lens_cy_px = {c.lens_cy_px!r}",
+            f"lens_k1 = {c.lens_k1!r}",
+        ]
     if lens_line:
         lines.append(lens_line)
     return "\n".join(lines) + "\n"
@@ -212,13 +221,14 @@ def run(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
         )
         what = f"checkerboard {cols}x{rows}, {args.square_mm} mm"
         lens_line = None
+        fit = r.fit
         if r.lens is not None:
             m = r.lens
             lens_line = (
-                f"# lens (not read by `run` yet): f_px = {m.f_px}, cx_px = {m.cx_px}, "
-                f"cy_px = {m.cy_px}, k1 = {m.k1:.6g}; undistorted fit rms "
-                f"{r.fit_undistorted.rms_px:.3f} px"
+                f"# without the lens model: rms {r.fit.rms_px:.3f} px, max {r.fit.max_px:.3f} px"
             )
+            fit = r.fit_undistorted
+            what += f", radial lens k1 = {m.k1:.4g}"
             report["lens"] = {
                 "f_px": m.f_px,
                 "cx_px": m.cx_px,
@@ -226,8 +236,7 @@ def run(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
                 "k1": m.k1,
                 "k2": m.k2,
             }
-            report["fit_undistorted"] = _fit_dict(r.fit_undistorted)
-        fit = r.fit
+            report["fit_without_lens"] = _fit_dict(r.fit)
         report.update(method="checkerboard", cols=cols, rows=rows, square_mm=args.square_mm)
     else:
         if args.rim_diameter_mm <= 0:
@@ -253,12 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.write:
             cal = write_section(args.write, text)
             report["written_to"] = str(args.write)
-            report["read_back"] = {
-                "px_per_mm": cal.px_per_mm,
-                "u0_px": cal.u0_px,
-                "v0_px": cal.v0_px,
-                "rotation_rad": cal.rotation_rad,
-            }
+            report["read_back"] = dataclasses.asdict(cal)
     except ConfigError as e:
         print(f"tools.calibrate_camera: {e}", file=sys.stderr)
         return EXIT_USAGE

@@ -13,7 +13,8 @@ Checkerboard: OpenCV finds the inner corners; their world positions are the grid
 on the board (the board's centre is the world origin unless an origin pixel is given). The
 grid's labelling is ambiguous by the board's symmetry (a half turn, a quarter turn for a
 square grid, and a mirror), so the world axes are taken as the board axes nearest the
-image axes. Lens distortion (radial k1 of OpenCV's model about the image centre) comes from
+image axes. Lens distortion (radial k1 of OpenCV's model about the image centre; the model
+hal.CameraCalibration applies) comes from
 cv2.calibrateCamera on that one view with the focal length fixed: a fronto-parallel plane
 can not separate the focal length from the distance (the distortion in pixels, which is what
 matters, does not depend on that choice), and from one view k2 only trades off against k1,
@@ -29,7 +30,7 @@ Gauss-Newton on the geometric distance, outliers dropped at 3 robust sigmas).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -94,9 +95,11 @@ class LensModel:
 
 @dataclass(frozen=True)
 class CheckerboardResult:
-    fit: SimilarityFit  # on the corners as seen: what `run` uses today (no undistortion)
+    fit: SimilarityFit  # on the corners as seen (an ideal lens assumed)
     lens: LensModel | None
-    fit_undistorted: SimilarityFit | None  # on the corners with the lens model removed
+    # on the corners with the lens model removed; its calibration carries the lens model, so
+    # it maps the pixels the camera sees (what tools.calibrate_camera writes)
+    fit_undistorted: SimilarityFit | None
     corners_px: np.ndarray
 
 
@@ -165,7 +168,21 @@ def calibrate_checkerboard(
     if lens:
         h, w = image.shape[:2]
         model = _fit_lens(grid, corners, (w, h), focal_px or 2.0 * w)
-        fit_u = _with_origin(fit_similarity(grid, model.undistort_px(corners)), origin_px)
+        # a given origin is a pixel as the camera sees it: the similarity needs it ideal
+        o = None if origin_px is None else tuple(model.undistort_px(np.array([origin_px]))[0])
+        fit_u = _with_origin(fit_similarity(grid, model.undistort_px(corners)), o)
+        fit_u = SimilarityFit(
+            replace(
+                fit_u.calibration,
+                lens_f_px=model.f_px,
+                lens_cx_px=model.cx_px,
+                lens_cy_px=model.cy_px,
+                lens_k1=model.k1,
+            ),
+            fit_u.rms_px,
+            fit_u.max_px,
+            fit_u.n_points,
+        )
     return CheckerboardResult(fit, model, fit_u, corners)
 
 
@@ -173,7 +190,7 @@ def _with_origin(fit: SimilarityFit, origin_px: tuple[float, float] | None) -> S
     if origin_px is None:
         return fit
     c = fit.calibration
-    cal = CameraCalibration(c.px_per_mm, float(origin_px[0]), float(origin_px[1]), c.rotation_rad)
+    cal = replace(c, u0_px=float(origin_px[0]), v0_px=float(origin_px[1]))
     return SimilarityFit(cal, fit.rms_px, fit.max_px, fit.n_points)
 
 

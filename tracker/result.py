@@ -39,5 +39,7 @@ class TrackResult:
     def to_measurement(self, t_ns: int, cal: CameraCalibration) -> Measurement:
         """This result in world millimetres through the camera map, stamped t_ns. RT-safe."""
         x_mm, y_mm = cal.to_mm(self.center[0], self.center[1])
-        h = None if self.heading is None else wrap_angle(cal.heading_to_mm(self.heading))
+        h = None
+        if self.heading is not None:
+            h = wrap_angle(cal.heading_to_mm(self.heading, self.center))
         return Measurement(t_ns, x_mm, y_mm, h, self.score, self.lost)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -70,6 +71,20 @@ def test_checkerboard_lens_distortion_is_estimated_and_taken_out():
     # the barrel shrinks the board: the map without the lens model is biased and fits worse
     assert r.fit.calibration.px_per_mm < truth.px_per_mm * 0.999
     assert r.fit_undistorted.max_px < r.fit.max_px
+    # the map with the lens model (what the CLI writes) takes the pixels as the camera sees
+    # them to where they truly are on the board; the one without errs at the board's edge
+    cal = r.fit_undistorted.calibration
+    assert cal.has_lens and cal.lens_k1 == r.lens.k1 and cal.lens_f_px == f
+    true_map = replace(truth, lens_f_px=f, lens_cx_px=639.5, lens_cy_px=511.5, lens_k1=-0.15)
+    err_lens = [math.dist(cal.to_mm(u, v), true_map.to_mm(u, v)) for u, v in r.corners_px]
+    err_none = [math.dist(r.fit.calibration.to_mm(u, v), true_map.to_mm(u, v))
+                for u, v in r.corners_px]  # fmt: skip
+    assert max(err_lens) < 0.02 < max(err_none), (max(err_lens), max(err_none))
+    # and beyond the board, at the edge of the view where the swimmer can be, by far more
+    edge = [(40.0, 511.5), (1240.0, 511.5), (639.5, 40.0), (639.5, 984.0), (120.0, 100.0)]
+    err_lens = [math.dist(cal.to_mm(u, v), true_map.to_mm(u, v)) for u, v in edge]
+    err_none = [math.dist(r.fit.calibration.to_mm(u, v), true_map.to_mm(u, v)) for u, v in edge]
+    assert max(err_lens) < 0.1 < 0.5 < max(err_none), (max(err_lens), max(err_none))
 
 
 def test_checkerboard_not_in_view_is_an_error():
@@ -137,6 +152,17 @@ def test_cli_writes_the_camera_map_that_run_reads(tmp_path, capsys):
     report = json.loads((tmp_path / "map.json").read_text())
     assert report["method"] == "checkerboard" and "k1" in report["lens"]
     assert report["camera_map"]["px_per_mm"] == loaded.px_per_mm
+    # the lens model is written with the map, and read back by the config
+    assert f"lens_k1 = {report['lens']['k1']!r}" in out
+    assert loaded.lens_k1 == report["lens"]["k1"] and loaded.lens_f_px == report["lens"]["f_px"]
+    assert report["read_back"]["lens_k1"] == loaded.lens_k1
+    # --no-lens: an ideal lens, no lens keys
+    code = calibrate_camera.main(
+        ["--image", str(png), "--checkerboard", "9x6", "--square-mm", "8", "--no-lens",
+         "--write", str(cfg)]
+    )  # fmt: skip
+    assert code == 0 and "lens_k1" not in capsys.readouterr().out
+    assert not config.load(BenchConfig, cfg).camera_map.has_lens
 
 
 def test_cli_appends_the_section_to_a_file_without_one(tmp_path):

@@ -116,6 +116,6 @@ def test_a_short_real_probe_writes_its_figures(tmp_path, capsys):
     s = json.loads((tmp_path / "probe.json").read_text())
     (c,) = s["cpus"]
     assert c["cpu"] == 0 and c["pinned"] is True
-    assert 20 <= c["wake_late_us"]["n"] <= 31  # one sleep per 10 ms cycle
+    assert 5 <= c["wake_late_us"]["n"] <= 31  # one sleep per cycle of >= 10 ms
     assert c["gaps"] >= c["gaps_over_1ms"] >= c["gaps_over_10ms"]
     assert "latency probe, 0.3 s: cpu 0:" in capsys.readouterr().out

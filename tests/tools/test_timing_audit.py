@@ -170,6 +170,6 @@ def test_an_audit_at_168_hz_runs_the_camera_at_168_fps_and_writes_every_file(tmp
     p = a["machine_probe"]
     assert p["duration_s"] == 1.0 and len(p["cpus"]) == len(os.sched_getaffinity(0))
     tick_p99 = a["stage_ms"]["tick"]["p99"]
-    assert p["loop_slack_ms"] == pytest.approx(1e3 / 168.0 - tick_p99, abs=1e-3)
+    assert p["loop_slack_ms"] == pytest.approx(max(0.0, 1e3 / 168.0 - tick_p99), abs=1e-3)
     assert "Machine probe (1.0 s before the run" in report
     assert "Missed deadlines by cause:" in report
