@@ -3,11 +3,12 @@
     camera.read -> tracker.update -> estimator.update -> servo.step
         -> coils.currents_for -> coil_driver.write -> log
 
-and the life of one run around it: open, acquire the swimmer, (sync = camera) lock the ticks
-to the camera's frames, real-time measures, arm, ticks on absolute deadlines, safe or stop,
-close. Every tick is checked by the watchdog (firmware_host.watchdog); any fault, backend
-error, exception or signal trips firmware_host.safety, which zeroes the coils before
-anything else, and the tick's own log row already shows SAFE and zero currents.
+and the life of one run around it: open, real-time measures, acquire the swimmer and (sync =
+camera) lock the ticks to the camera's frames (firmware_host.startup), arm, ticks on absolute
+deadlines, safe or stop, close. Every tick is checked by the watchdog
+(firmware_host.watchdog); any fault, backend error, exception or signal trips
+firmware_host.safety, which zeroes the coils before anything else, and the tick's own log
+row already shows SAFE and zero currents.
 
 Between ticks, and only when the next deadline is far enough away, the loop does its
 housekeeping: a young-generation garbage collection when one is due, or a chunk of the tick
@@ -31,6 +32,7 @@ from firmware_host.run_params import TimingParams
 from firmware_host.runlog import PHASE_NAMES, STATE_NAMES, RunLog, TickTable
 from firmware_host.safety import Safety, State
 from firmware_host.scheduler import CameraPhaseLock, Scheduler
+from firmware_host.startup import StartUp, StartupError
 from firmware_host.watchdog import Watchdog
 from hal import Camera, Clock, CoilCalibration, CoilDriver, Frame, Measurement
 from hal.messages import wrap_angle
@@ -61,8 +63,6 @@ _STATE = {n: i for i, n in enumerate(STATE_NAMES)}
 _PHASE = {n: i for i, n in enumerate(PHASE_NAMES)}
 _DEG = 180.0 / math.pi
 _NAN = math.nan
-_SYNC_POLL_NS = 100_000  # sync = camera: how finely frame arrivals are timed at lock
-_SYNC_FRAMES = 6  # frames timed at lock (the first may have waited: not used for timing)
 _COMMAND = ("b_gauss", "f_hz", "direction_deg", "i_x_amp", "i_y_amp", "i_z_amp")
 
 
@@ -92,10 +92,6 @@ class LoopResult:
     budgets_ms: dict[str, float] = field(default_factory=dict)
     over_budget: dict[str, int] = field(default_factory=dict)  # ticks over each stage budget
     realtime: dict[str, object] = field(default_factory=dict)
-
-
-class StartupError(RuntimeError):
-    pass
 
 
 class _Rows:
@@ -158,76 +154,6 @@ class ClosedLoop:
         self.timing = TickTable(TIMING_COLUMNS, rows)
         self._c = self.ticks.index
         self._tc = self.timing.index
-
-    # ---- start-up -------------------------------------------------------------------------
-    def _acquire(self, heading_hint_rad: float) -> Frame:
-        """Wait for the first frame, find the swimmer in the whole image, seed the filter."""
-        clock = self.dev.clock
-        t_end = clock.now_ns() + 2_000_000_000
-        frame = None
-        while frame is None and clock.now_ns() < t_end:
-            clock.sleep_until(clock.now_ns() + self.period_ns)
-            frame = self.dev.camera.read()
-        if frame is None:
-            raise StartupError("no camera frame within 2 s")
-        bbox = self.acquire(frame.image)
-        if bbox is None:
-            raise StartupError("swimmer not found in the first frame")
-        self.tracker.init(frame.image, bbox)
-        r = self.tracker.update(frame.image)
-        x_mm, y_mm = self.cam_map.to_mm(*r.center)
-        heading = heading_hint_rad
-        if r.heading is not None:
-            h = self.cam_map.heading_to_mm(r.heading, r.center)
-            # The body is symmetric end to end: take the branch nearest the path's start.
-            if abs(wrap_angle(h - heading_hint_rad)) > math.pi / 2:
-                h = wrap_angle(h + math.pi)
-            heading = h
-        self.est.reset(x_mm, y_mm, heading, frame.t_ns)
-        self._frame_t_ns = frame.t_ns
-        self.log.event(
-            f"acquired swimmer at ({x_mm:.2f}, {y_mm:.2f}) mm, "
-            f"heading {heading * _DEG:.1f} deg, bbox {tuple(round(v) for v in bbox)}"
-        )
-        return frame
-
-    def _settle(self, n_frames: int) -> list[tuple[int, Frame]]:
-        """Poll the camera every 0.1 ms until n_frames fresh frames (no older on arrival
-        than the stale-frame limit) have arrived, tracking every new frame: the acquisition
-        took a while, and the first tick should see a fresh frame, not the acquisition's.
-        Returns (arrival time, frame) for the fresh ones."""
-        clock, cam = self.dev.clock, self.dev.camera
-        t_end = clock.now_ns() + 2_000_000_000
-        scratch = np.full(len(TICK_COLUMNS), np.nan)
-        got: list[tuple[int, Frame]] = []
-        while len(got) < n_frames and clock.now_ns() < t_end:
-            clock.sleep_until(clock.now_ns() + _SYNC_POLL_NS)
-            f = cam.read()
-            if f is not None:
-                now = clock.now_ns()
-                self.est.update(self._track(f, scratch))
-                self._frame_t_ns = f.t_ns
-                if now - f.t_ns <= self.wd.stale_ns:
-                    got.append((now, f))
-        if len(got) < n_frames:
-            raise StartupError(f"fewer than {n_frames} fresh camera frames in 2 s")
-        return got
-
-    def _lock_to_camera(self) -> tuple[int, int, Frame]:
-        """sync = camera: (the camera's frame period, when its newest frame was due to arrive,
-        that frame). A frame can arrive late (the first one may have waited, a camera can
-        stall), never early, so the delay from capture to arrival is the least seen over
-        several frames."""
-        got = self._settle(_SYNC_FRAMES)
-        (_, f1), (_, f2) = got[1], got[-1]
-        period = round((f2.t_ns - f1.t_ns) / max(1, f2.seq - f1.seq))
-        if not 5_000_000 <= period <= 50_000_000:
-            raise StartupError(
-                f"camera sync: the camera's period {period / 1e6:.3f} ms is outside the "
-                "loop's 20-200 Hz"
-            )
-        delay = min(a - f.t_ns for a, f in got[1:])
-        return period, f2.t_ns + delay, f2
 
     # ---- one tick ---------------------------------------------------------------------------
     def _track(self, frame: Frame, row: np.ndarray) -> Measurement:
@@ -461,9 +387,13 @@ class ClosedLoop:
                 note = getattr(dev.camera, "realtime_note", "")
                 if note:  # a simulated camera rendering in its own process
                     self.log.event(f"realtime: {note}")
-            frame = self._acquire(heading_hint_rad)
+            start = StartUp(
+                clock, dev.camera, self.acquire, self.tracker, self.est, self.cam_map,
+                self.log, self._track, self.wd.stale_ns, len(TICK_COLUMNS),
+            )  # fmt: skip
+            start.acquire_swimmer(heading_hint_rad, self.period_ns)
             if self.rp.sync == "camera":
-                period_ns, arrival_ns, frame = self._lock_to_camera()
+                period_ns, arrival_ns, frame = start.lock_to_camera()
                 t0 = arrival_ns + period_ns + round(self.rp.sync_offset_ms * 1e6)
                 now = clock.now_ns()
                 if t0 <= now:  # the last frame came late: lock onto a later one
@@ -474,7 +404,7 @@ class ClosedLoop:
                     f"ticks {(t0 - frame.t_ns - period_ns) / 1e6:.3f} ms after each capture"
                 )
             else:
-                ((arrival_ns, frame),) = self._settle(1)
+                ((arrival_ns, frame),) = start.settle(1)
                 period_ns, t0, lock = self.period_ns, None, None
             if period_ns != self.period_ns:
                 self.period_ns = period_ns
