@@ -85,9 +85,15 @@ class SinusoidSet:
         return np.asarray(self.amp_a) * np.exp(1j * np.asarray(self.phase_rad))
 
 
+_TWO_PI = 2.0 * math.pi
+
+
 def wrap_angle(a_rad: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (a_rad + math.pi) % (2.0 * math.pi) - math.pi
+    """Wrap an angle to [-pi, pi). RT-safe."""
+    w = (a_rad + math.pi) % _TWO_PI - math.pi
+    # just below -pi, (a + pi) % 2 pi is 2 pi - eps, which rounds to 2 pi: the result pi
+    # would be outside the range; -pi is the same angle
+    return -math.pi if w >= math.pi else w
 
 
 @dataclass(frozen=True, slots=True)

@@ -20,6 +20,11 @@ def test_resolve_heading_is_the_axis_direction_nearest_the_reference(axis, ref):
     assert abs(math.sin(h - axis)) < 1e-9
 
 
+def test_resolve_heading_stays_in_range_where_the_sum_rounds_below_minus_pi():
+    h = resolve_heading(0.0, -2.00001)  # reference + (axis - reference - pi) < -pi by 1 ulp
+    assert h == -math.pi
+
+
 def test_dark_moments_measure_the_axis_of_a_rotated_bar():
     img = np.full((101, 101), 170, np.uint8)
     box = cv2.boxPoints(((50.0, 50.0), (70.0, 20.0), 30.0))  # cv2 angle: degrees, +x to +y
