@@ -35,7 +35,7 @@ from firmware_host.scheduler import CameraPhaseLock, Scheduler
 from firmware_host.startup import StartUp, StartupError
 from firmware_host.watchdog import Watchdog
 from hal import Camera, Clock, CoilCalibration, CoilDriver, Frame, Measurement
-from hal.messages import wrap_angle
+from tracker.heading import resolve_heading
 
 TICK_COLUMNS = (
     "tick", "t_ns", "state", "frame_seq", "frame_t_ns",
@@ -163,11 +163,9 @@ class ClosedLoop:
         x_mm, y_mm = self.cam_map.to_mm(*r.center)
         h = None
         if r.heading is not None:
-            h = self.cam_map.heading_to_mm(r.heading, r.center)
             # The body is symmetric end to end: the image gives its axis; the direction
             # of travel is the branch nearest the filter's heading.
-            if abs(wrap_angle(h - p.heading_rad)) > 0.5 * math.pi:
-                h = wrap_angle(h + math.pi)
+            h = resolve_heading(self.cam_map.heading_to_mm(r.heading, r.center), p.heading_rad)
         row[c["meas_x_mm"]] = x_mm
         row[c["meas_y_mm"]] = y_mm
         row[c["meas_heading_deg"]] = _NAN if h is None else h * _DEG
@@ -183,6 +181,7 @@ class ClosedLoop:
         c = self._c
         row = self.ticks.new_row()
         trow = self.timing.new_row()
+        # thread_time_ns for CPU time: getrusage's utime/stime come in scheduler ticks here
         ru0 = resource.getrusage(resource.RUSAGE_THREAD)
         cpu0 = time.thread_time_ns()
         t0 = pc()

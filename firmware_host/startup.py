@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hal import Camera, Clock, Frame, Measurement
-from hal.messages import wrap_angle
+from tracker.heading import resolve_heading
 
 _WAIT_NS = 2_000_000_000  # each step gives up after 2 s
 _POLL_NS = 100_000  # how finely frame arrivals are timed
@@ -62,11 +62,8 @@ class StartUp:
         x_mm, y_mm = self.cam_map.to_mm(*r.center)
         heading = heading_hint_rad
         if r.heading is not None:
-            h = self.cam_map.heading_to_mm(r.heading, r.center)
             # The body is symmetric end to end: take the branch nearest the path's start.
-            if abs(wrap_angle(h - heading_hint_rad)) > math.pi / 2:
-                h = wrap_angle(h + math.pi)
-            heading = h
+            heading = resolve_heading(self.cam_map.heading_to_mm(r.heading, r.center), heading)
         self.est.reset(x_mm, y_mm, heading, frame.t_ns)
         self.log.event(
             f"acquired swimmer at ({x_mm:.2f}, {y_mm:.2f}) mm, "

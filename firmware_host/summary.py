@@ -21,8 +21,9 @@ import math
 import numpy as np
 
 from firmware_host.loop import STAGES, LoopResult
-from firmware_host.runlog import PHASE_NAMES
+from firmware_host.runlog import PHASE_NAMES, STATE_NAMES
 
+_RUNNING = STATE_NAMES.index("RUNNING")  # the ticks that drove the coils
 _FOLLOW = PHASE_NAMES.index("follow")
 _TURN = PHASE_NAMES.index("turn")
 
@@ -68,7 +69,7 @@ def coil_sense(t) -> dict | None:
     that command was at least 0.1 A. ratio_p50: median sensed / commanded; error_p99_a: p99
     of |sensed - commanded|."""
     out = {}
-    running = t.col("state") == 2
+    running = t.col("state") == _RUNNING
     for ax in ("x", "y", "z"):
         sense = t.col(f"sense_{ax}_amp")
         if not np.isfinite(sense).any():
@@ -94,7 +95,7 @@ def compute(result: LoopResult, path, *, seed: int, rate_hz: float, ideal_time_s
     x = t.col("true_x_mm") if have_truth else t.col("est_x_mm")
     y = t.col("true_y_mm") if have_truth else t.col("est_y_mm")
     hd = t.col("true_heading_deg") if have_truth else t.col("est_heading_deg")
-    running = t.col("state") == 2  # RUNNING: the ticks that drove the coils
+    running = t.col("state") == _RUNNING
     ok = running & np.isfinite(x)
     disp = np.array([path.distance_to(xi, yi) for xi, yi in zip(x[ok], y[ok], strict=True)])
     herr = _wrap_deg(t.col("ref_heading_deg") - hd)

@@ -73,8 +73,7 @@ def probe_cpu(
             notes["fifo"] = True
         except (OSError, AttributeError):
             pass
-    now = now_ns
-    cpu_now = cpu_ns
+    now, cpu_now = now_ns, cpu_ns  # short names for the inner loop
     thr = int(threshold_us * 1e3)
     spin_ns = int(spin_ms * 1e6)
     gaps: list[tuple[int, int, int]] = []
