@@ -6,6 +6,7 @@ Lifecycle (DESIGN.md): open -> arm (outputs live) -> write... -> safe (outputs z
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 from hal.messages import Frame, SinusoidSet
@@ -37,11 +38,25 @@ class Camera(Protocol):
     def close(self) -> None: ...
 
 
+@dataclass(frozen=True, slots=True)
+class ZeroReport:
+    """What CoilDriver.safe() knows about the outputs after it commanded zero.
+
+    confirmed: the device itself said the outputs are at zero (sensed currents under the
+               limit, the amplifier's status reply, DAQmx's write result). False when the
+               zero could not be sent, was not acknowledged, or could not be checked.
+    how:       in words, what confirmed it ("sensed |i| < 5 mA", "amplifier STATUS OFF") or
+               what failed ("no reply to OUT 0 within 50 ms"); shown to the operator.
+    """
+
+    confirmed: bool
+    how: str
+
+
 @runtime_checkable
 class CoilDriver(Protocol):
-    """Three coil currents. A driver that senses the currents it drives (NI current sense,
-    the simulated coils) also offers measured_amp_a() -> (x, y, z) amplitude in A, or None
-    while it has no measurement yet; the loop logs it each tick next to the command."""
+    """Three coil currents. Optional features are the small capability Protocols below
+    (CurrentSense, DeadMan, Diagnostics), resolved once when the devices are wired."""
 
     def open(self) -> None:
         """Connect and configure; outputs stay at zero. Not RT-safe."""
@@ -57,10 +72,47 @@ class CoilDriver(Protocol):
         Raises on any backend fault; the caller then calls safe()."""
         ...
 
-    def safe(self) -> None:
-        """Bring every output to zero now. Must never raise; idempotent."""
+    def safe(self) -> ZeroReport:
+        """Bring every output to zero now and say whether the device confirmed it.
+        Must never raise; idempotent."""
         ...
 
     def close(self) -> None:
         """safe(), then release the device."""
+        ...
+
+
+# ---- optional capabilities of a coil driver (isinstance-checked once, at wiring) ----------
+
+
+@runtime_checkable
+class CurrentSense(Protocol):
+    """A driver that senses the currents it drives (NI AI current sense, the simulated coils)."""
+
+    def measured_amp_a(self) -> tuple[float, float, float] | None:
+        """Sensed amplitude per axis, A, or None while nothing is measured yet. RT-safe."""
+        ...
+
+
+@runtime_checkable
+class DeadMan(Protocol):
+    """A driver whose hardware zeroes the outputs by itself when the host stops petting it
+    (the serial amplifier's watchdog, the cDAQ chassis watchdog timer)."""
+
+    def pet(self) -> None:
+        """Tell the hardware the host is alive; called once per tick. RT-safe."""
+        ...
+
+    @property
+    def dead_man_ms(self) -> float:
+        """How long after the last pet the hardware zeroes the outputs, ms (0: none)."""
+        ...
+
+
+@runtime_checkable
+class Diagnostics(Protocol):
+    """A driver that can describe its protections and health in words (doctor, console)."""
+
+    def diagnostics(self) -> dict[str, object]:
+        """Plain-data description: protections present, counters, last error. Not RT-safe."""
         ...
