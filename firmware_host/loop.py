@@ -29,36 +29,15 @@ import numpy as np
 
 from firmware_host.realtime import GcPolicy, RealtimeMode
 from firmware_host.run_params import TimingParams
-from firmware_host.runlog import PHASE_NAMES, STATE_NAMES, RunLog, TickTable
+from firmware_host.runlog import RunLog, TickTable
 from firmware_host.safety import Safety, State
 from firmware_host.scheduler import CameraPhaseLock, Scheduler
 from firmware_host.startup import StartUp, StartupError
+from firmware_host.ticklog import PHASE_NAMES, STAGES, STATE_NAMES, TICK_COLUMNS, TIMING_COLUMNS
 from firmware_host.watchdog import Watchdog
 from hal import Camera, Clock, CoilCalibration, CoilDriver, Frame, Measurement
 from tracker.heading import resolve_heading
 
-TICK_COLUMNS = (
-    "tick", "t_ns", "state", "frame_seq", "frame_t_ns",
-    "meas_x_mm", "meas_y_mm", "meas_heading_deg", "track_score", "lost",
-    "est_x_mm", "est_y_mm", "est_heading_deg",
-    "ref_x_mm", "ref_y_mm", "ref_heading_deg", "s_mm", "cross_track_mm", "heading_err_deg",
-    "phase", "b_gauss", "f_hz", "direction_deg", "i_x_amp", "i_y_amp", "i_z_amp",
-    "sense_x_amp", "sense_y_amp", "sense_z_amp",
-    "true_x_mm", "true_y_mm", "true_heading_deg", "frame_true_x_mm", "frame_true_y_mm",
-)  # fmt: skip
-# Wall-clock figures per tick. start_late: tick start after its deadline; stages: wall time
-# of each; tick_cpu: the loop thread's CPU time in the tick (far below tick: the OS ran
-# something else meanwhile); page_faults, ctx_switches: the loop thread's page faults (minor
-# + major) and context switches (voluntary + involuntary) in the tick; latency: newest
-# frame's capture -> the moment its command takes effect at the coils; slack: next deadline
-# - end of the tick (< 0: overran); skipped: periods skipped after it; housekeeping: gc or
-# log writing done in its slack.
-TIMING_COLUMNS = (
-    "tick", "t_ns", "start_late_us", "camera_us", "track_us", "estimate_us", "control_us",
-    "actuate_us", "tick_us", "tick_cpu_us", "page_faults", "ctx_switches", "latency_us",
-    "slack_us", "skipped", "housekeeping_us",
-)  # fmt: skip
-STAGES = ("camera", "track", "estimate", "control", "actuate", "tick")
 _STATE = {n: i for i, n in enumerate(STATE_NAMES)}
 _PHASE = {n: i for i, n in enumerate(PHASE_NAMES)}
 _DEG = 180.0 / math.pi

@@ -10,7 +10,8 @@ matplotlib.use("Agg")  # no screen on a lab server or CI
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from firmware_host.loop import STAGES, LoopResult  # noqa: E402
+from firmware_host.loop import LoopResult  # noqa: E402
+from firmware_host.ticklog import STAGES  # noqa: E402
 
 
 def write_all(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:

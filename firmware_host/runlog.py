@@ -16,6 +16,8 @@ from typing import TextIO
 
 import numpy as np
 
+from firmware_host.ticklog import INT_COLUMNS, PHASE_NAMES, STATE_NAMES
+
 
 def make_run_dir(out_root: str | Path, name: str, now: _dt.datetime | None = None) -> Path:
     now = now or _dt.datetime.now(_dt.UTC)
@@ -51,11 +53,6 @@ class TickTable:
 
     def col(self, name: str) -> np.ndarray:
         return self.data[: self.n, self.index[name]]
-
-
-INT_COLUMNS = frozenset({"tick", "t_ns", "frame_seq", "frame_t_ns", "lost"})
-STATE_NAMES = ("IDLE", "ARMED", "RUNNING", "SAFE", "STOPPED")
-PHASE_NAMES = ("follow", "turn", "done")
 
 
 def _cell(name: str, v: float) -> str:
@@ -97,20 +94,23 @@ class RunLog:
         self._events.flush()
 
     def flush_table(self, filename: str, table: TickTable) -> None:
+        start = self._written.get(filename, 0)
+        self.write_rows(filename, table.columns, table.data[start : table.n])
+
+    def write_rows(self, filename: str, names: tuple[str, ...], rows: np.ndarray) -> None:
+        """Append rows (columns `names`) to a CSV table; the header on first use."""
         f = self._files.get(filename)
         if f is None:
             f = self._files[filename] = open(self.dir / filename, "w", newline="")  # noqa: SIM115
-            f.write(",".join(table.columns) + "\n")
+            f.write(",".join(names) + "\n")
             self._written[filename] = 0
-        start = self._written[filename]
-        names = table.columns
         f.write(
             "".join(
                 ",".join(_cell(c, v) for c, v in zip(names, row, strict=True)) + "\n"
-                for row in table.data[start : table.n].tolist()
+                for row in rows.tolist()
             )
         )
-        self._written[filename] = table.n
+        self._written[filename] += len(rows)
         f.flush()
 
     def write_config(self, text: str) -> None:

@@ -20,8 +20,9 @@ import math
 
 import numpy as np
 
-from firmware_host.loop import STAGES, LoopResult
+from firmware_host.loop import LoopResult
 from firmware_host.runlog import PHASE_NAMES, STATE_NAMES
+from firmware_host.ticklog import STAGES
 
 _RUNNING = STATE_NAMES.index("RUNNING")  # the ticks that drove the coils
 _FOLLOW = PHASE_NAMES.index("follow")

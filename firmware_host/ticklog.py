@@ -57,3 +57,78 @@ RECORD_FIELDS: tuple[str, ...] = TICK_COLUMNS + tuple(
 )
 RECORD_DTYPE = np.dtype([(name, np.float64) for name in RECORD_FIELDS])
 UNITS: dict[str, str] = {**TICK_UNITS, **TIMING_UNITS}
+
+# Index of each field in a record row (a 1-D float64 view): rec[IDX["b_gauss"]] = ...
+IDX: dict[str, int] = {name: i for i, name in enumerate(RECORD_FIELDS)}
+N_FIELDS = len(RECORD_FIELDS)
+
+
+class TableView:
+    """One file's columns (ticks.csv or timing.csv) of a TickLog, read after or during the run:
+    `.columns`, `.n` and `.col(name)` as the summary, the plots and the tools read them."""
+
+    def __init__(self, log: TickLog, columns: tuple[str, ...]) -> None:
+        self._log = log
+        self.columns = columns
+        self.index = {c: i for i, c in enumerate(columns)}
+
+    @property
+    def n(self) -> int:
+        return self._log.n
+
+    def col(self, name: str) -> np.ndarray:
+        return self._log.col(name)
+
+
+class TickLog:
+    """The run's tick records: the tick fills one row per tick (new_record), the loop writes
+    whole rows to ticks.csv / timing.csv between ticks (spill) and at the end (close).
+
+    Storage today: one float64 array of rows, grown by doubling (issue 11 bounds it). A row is
+    written to disk only once the next one exists (the loop may still amend the newest row:
+    its slack and housekeeping come after the tick)."""
+
+    def __init__(self, run_log, rows_hint: int = 1024) -> None:
+        self._run_log = run_log  # firmware_host.runlog.RunLog: owns the files
+        self.data = np.full((max(2, rows_hint), N_FIELDS), np.nan)
+        self.n = 0
+        self._written = 0
+        self.ticks = TableView(self, TICK_COLUMNS)
+        self.timing = TableView(self, TIMING_COLUMNS)
+
+    def new_record(self) -> np.ndarray:
+        """The next record (all NaN), a row view to fill in place. RT-safe (grows rarely)."""
+        if self.n >= len(self.data):
+            self.data = np.concatenate([self.data, np.full_like(self.data, np.nan)])
+        row = self.data[self.n]
+        self.n += 1
+        return row
+
+    def last(self) -> np.ndarray:
+        return self.data[self.n - 1]
+
+    def col(self, name: str) -> np.ndarray:
+        return self.data[: self.n, IDX[name]]
+
+    def pending(self) -> int:
+        """Finished rows not yet on disk (the newest row is not finished)."""
+        return max(0, self.n - 1 - self._written)
+
+    def spill(self, max_rows: int) -> None:
+        """Write up to max_rows finished rows to ticks.csv and timing.csv. Between ticks only."""
+        end = min(self.n - 1, self._written + max_rows)
+        self._write_to(end)
+
+    def close(self) -> None:
+        """Write every row (headers too, if none was written yet)."""
+        self._write_to(self.n)
+
+    def _write_to(self, end: int) -> None:
+        if end < self._written:
+            return
+        rows = self.data[self._written : end]
+        self._run_log.write_rows("ticks.csv", TICK_COLUMNS, rows[:, [IDX[c] for c in TICK_COLUMNS]])
+        self._run_log.write_rows(
+            "timing.csv", TIMING_COLUMNS, rows[:, [IDX[c] for c in TIMING_COLUMNS]]
+        )
+        self._written = end

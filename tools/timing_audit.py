@@ -44,8 +44,9 @@ import numpy as np
 from firmware_host import config, session
 from firmware_host.bench_config import BenchConfig
 from firmware_host.config import ConfigError
-from firmware_host.loop import STAGES, ClosedLoop, LoopResult
+from firmware_host.loop import ClosedLoop, LoopResult
 from firmware_host.runlog import RunLog
+from firmware_host.ticklog import STAGES
 from servo import PathFollower, SpeedModel
 from tools import latency_probe
 

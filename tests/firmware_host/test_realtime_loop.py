@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 
 from firmware_host import session
-from firmware_host.loop import STAGES, TIMING_COLUMNS
 from firmware_host.realtime import GcPolicy, RealtimeMode
+from firmware_host.ticklog import STAGES, TIMING_COLUMNS
 from hal import CameraCalibration, CoilCalibration, CoilParams, FieldCommand
 from sim_hal import SimBench, SimParams
 from tests.firmware_host.fault_runs import (

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_host.loop import TICK_COLUMNS
 from firmware_host.runlog import STATE_NAMES, TickTable
 from firmware_host.summary import coil_sense
+from firmware_host.ticklog import TICK_COLUMNS
 
 RUNNING = STATE_NAMES.index("RUNNING")
 SAFE = STATE_NAMES.index("SAFE")

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from firmware_host.bench_config import BenchConfig
-from firmware_host.loop import TICK_COLUMNS, TIMING_COLUMNS, LoopResult
+from firmware_host.loop import LoopResult
 from firmware_host.runlog import TickTable
 from firmware_host.safety import State
+from firmware_host.ticklog import TICK_COLUMNS, TIMING_COLUMNS
 from tools.timing_audit import TARGETS, Laps, analyse, main, miss_causes
 
 CONFIG = "configs/sim.toml"
