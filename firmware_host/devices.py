@@ -1,4 +1,6 @@
-"""Which real devices a config names, and how they are built (the bench side of the HAL).
+"""The devices of a run and how they are built: `build_devices` is the one factory of both
+the simulated bench and the real one, and `Capabilities.of` resolves, once at wiring, what
+optional features the devices have (the loop never looks one up per tick).
 
 Every backend module is imported only here and only when chosen, so a lab PC needs just the
 drivers of its own bench, and the simulated bench needs none.
@@ -6,9 +8,11 @@ drivers of its own bench, and the simulated bench needs none.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
-from hal import Camera, Clock, CoilCalibration, CoilDriver
+from hal import Camera, Clock, CoilCalibration, CoilDriver, CurrentSense, DeadMan
 from hal.backends.opencv_camera import OpenCVCameraParams
 from hal.backends.vimba_camera import VimbaCameraParams
 from hal.params import param, section
@@ -74,3 +78,91 @@ def make_coil_driver(cfg, cal: CoilCalibration, clock: Clock, period_ns: int) ->
     # backend never imports another.
     limits = CurrentLimits.from_calibration(cal, cfg.generator.f_max_hz)
     return ScpiGeneratorDriver(cfg.generator, limits, lambda: UsbtmcTransport.open(cfg.usbtmc))
+
+
+@dataclass
+class Devices:
+    clock: Clock
+    camera: Camera
+    coils: CoilDriver
+    truth: Callable[[], object] | None = None  # sim only: for scoring and logging
+    frame_truth: Callable[[int], tuple[float, float]] | None = None  # sim: body in frame seq
+
+
+@runtime_checkable
+class CameraReport(Protocol):
+    """A camera that reports on itself (the simulated camera rendering in its own process)."""
+
+    realtime_note: str  # what the OS granted the camera's process ("" until it says)
+    late_renders: int  # frames not ready when due (wall clock)
+
+
+@runtime_checkable
+class ClockStats(Protocol):
+    """A clock that keeps figures on its own precision (firmware_host.realtime.RealtimeClock)."""
+
+    def stats(self) -> dict[str, float]: ...
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """The optional features of a run's devices, resolved once when the loop is wired."""
+
+    sense: Callable[[], tuple[float, float, float] | None] | None  # CurrentSense.measured_amp_a
+    pet: Callable[[], None] | None  # DeadMan.pet: once per tick
+    dead_man_ms: float  # 0: no hardware dead-man
+    camera_report: CameraReport | None
+    clock_stats: ClockStats | None
+
+    @classmethod
+    def of(cls, dev: Devices) -> Capabilities:
+        coils = dev.coils
+        dead_man = isinstance(coils, DeadMan)
+        return cls(
+            sense=coils.measured_amp_a if isinstance(coils, CurrentSense) else None,
+            pet=coils.pet if dead_man else None,
+            dead_man_ms=float(coils.dead_man_ms) if dead_man else 0.0,
+            camera_report=dev.camera if isinstance(dev.camera, CameraReport) else None,
+            clock_stats=dev.clock if isinstance(dev.clock, ClockStats) else None,
+        )
+
+
+def build_devices(cfg, start_pose: tuple[float, float, float]) -> Devices:
+    """The bench named by run.backend (not opened): the simulated one (its swimmer placed at
+    start_pose, x_mm, y_mm, heading_rad), or the real devices of [camera] and [coil_driver]."""
+    from firmware_host.realtime import RealtimeClock
+
+    cal = CoilCalibration.from_params(cfg.coils)
+    if cfg.run.backend == "bench":
+        clock = RealtimeClock.from_params(cfg.timing)  # one clock: the camera maps onto it
+        period_ns = round(1e9 / cfg.run.rate_hz)
+        return Devices(
+            clock=clock,
+            camera=make_camera(cfg.camera, clock),
+            coils=make_coil_driver(cfg, cal, clock, period_ns),
+        )
+    from sim_hal import SimBench
+
+    rt = cfg.run.realtime
+    bench = SimBench(
+        cfg.sim,
+        cal,
+        cfg.camera_map,
+        start_pose=start_pose,
+        realtime=rt,
+        clock=RealtimeClock.from_params(cfg.timing) if rt else None,
+        camera_process=rt and cfg.run.sim_camera_process,
+    )
+    cam_map = cfg.camera_map
+
+    def frame_truth_mm(seq: int) -> tuple[float, float]:
+        """Where the body is drawn in frame seq (wobble included), mm: the tracker's truth."""
+        return cam_map.to_mm(*bench.frame_truth(seq).centre_px)
+
+    return Devices(
+        clock=bench.clock,
+        camera=bench.camera,
+        coils=bench.coils,
+        truth=bench.truth,
+        frame_truth=frame_truth_mm,
+    )

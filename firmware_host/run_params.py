@@ -39,6 +39,16 @@ class RunParams:
     actuation_delay_ms: float = param(
         0.0, "ms", 0.0, 100.0, "from the write to the moment the field takes effect"
     )
+    console_heartbeat_ms: float = param(
+        300.0,
+        "ms",
+        20.0,
+        10000.0,
+        "operator console, manual mode: B = 0 when no input or heartbeat came for this long",
+    )
+    console_frame_hz: float = param(
+        20.0, "Hz", 1.0, 200.0, "operator console: frames a second handed to the console"
+    )
 
 
 @dataclass(frozen=True)

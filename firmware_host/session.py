@@ -6,6 +6,7 @@ from pathlib import Path
 
 from firmware_host import config, plots, summary
 from firmware_host.bench_config import BenchConfig
+from firmware_host.commands import CommandSource, RecordSink
 from firmware_host.config import ConfigError
 from firmware_host.loop import ClosedLoop, Devices, LoopResult
 from firmware_host.runlog import RunLog, make_run_dir
@@ -39,48 +40,25 @@ def get_path(name: str, cfg: BenchConfig):
 
 
 def build_devices(cfg: BenchConfig, start_pose: tuple[float, float, float]) -> Devices:
-    """The bench named by run.backend: the simulated one, or the real devices."""
-    from firmware_host.realtime import RealtimeClock
+    """The bench named by run.backend: the simulated one, or the real devices
+    (firmware_host.devices.build_devices, the one factory of both)."""
+    from firmware_host import devices
 
-    if cfg.run.backend == "bench":
-        from firmware_host.devices import make_camera, make_coil_driver
-
-        clock = RealtimeClock.from_params(cfg.timing)  # one clock: the camera maps onto it
-        cal = CoilCalibration.from_params(cfg.coils)
-        period_ns = round(1e9 / cfg.run.rate_hz)
-        return Devices(
-            clock=clock,
-            camera=make_camera(cfg.camera, clock),
-            coils=make_coil_driver(cfg, cal, clock, period_ns),
-        )
-    from sim_hal import SimBench
-
-    rt = cfg.run.realtime
-    bench = SimBench(
-        cfg.sim,
-        CoilCalibration.from_params(cfg.coils),
-        cfg.camera_map,
-        start_pose=start_pose,
-        realtime=rt,
-        clock=RealtimeClock.from_params(cfg.timing) if rt else None,
-        camera_process=rt and cfg.run.sim_camera_process,
-    )
-    return Devices(
-        clock=bench.clock,
-        camera=bench.camera,
-        coils=bench.coils,
-        truth=bench.truth,
-        frame_truth=lambda seq: _frame_truth_mm(bench, cfg.camera_map, seq),
-    )
+    return devices.build_devices(cfg, start_pose)
 
 
-def _frame_truth_mm(bench, camera_map, seq: int) -> tuple[float, float]:
-    """Where the body is drawn in frame `seq` (wobble included), in mm: the tracker's truth."""
-    return camera_map.to_mm(*bench.frame_truth(seq).centre_px)
-
-
-def make_loop(cfg: BenchConfig, devices: Devices, servo, log: RunLog) -> ClosedLoop:
-    """The stages of one tick, built from the config, around the given servo."""
+def make_loop(
+    cfg: BenchConfig,
+    devices: Devices,
+    servo,
+    log: RunLog,
+    *,
+    commands: CommandSource | None = None,
+    sink: RecordSink | None = None,
+) -> ClosedLoop:
+    """The stages of one tick, built from the config, around the given servo; with an
+    operator console, its command source and record sink."""
+    model = SpeedModel.from_params(cfg.servo.model)
     return ClosedLoop(
         devices=devices,
         tracker=MSFTM.from_params(cfg.tracker),
@@ -93,6 +71,10 @@ def make_loop(cfg: BenchConfig, devices: Devices, servo, log: RunLog) -> ClosedL
         safety_params=cfg.safety,
         timing_params=cfg.timing,
         log=log,
+        commands=commands,
+        sink=sink,
+        servo_params=cfg.servo,
+        make_servo=lambda path: PathFollower(cfg.servo, path, model),
     )
 
 

@@ -4,10 +4,12 @@
                       tracker's own search window comes later), seed the filter
     settle            poll until fresh frames arrive, tracking each one: the acquisition took
                       a while, and the first tick should see a fresh frame
-    lock_to_camera    sync = camera: the camera's frame period and when its frames arrive
+    first_deadline    when the ticks begin and at what period: at once (sync = fixed), or
+                      locked to the camera's frames (sync = camera)
 
-Any failure is a StartupError: the run then ends SAFE before the coils were ever driven.
-None of this is on the hot path.
+Any failure is a StartupError: the run then ends SAFE before the coils were ever driven (with
+an operator console, a swimmer not found is not the end: the operator selects it by hand,
+firmware_host.operator). None of this is on the hot path.
 """
 
 from __future__ import annotations
@@ -16,10 +18,10 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
+from firmware_host.scheduler import CameraPhaseLock
+from firmware_host.tick import track_frame
 from hal import Camera, Clock, Frame, Measurement
-from tracker.heading import resolve_heading
+from tracker.measurement import to_measurement
 
 _WAIT_NS = 2_000_000_000  # each step gives up after 2 s
 _POLL_NS = 100_000  # how finely frame arrivals are timed
@@ -31,6 +33,36 @@ class StartupError(RuntimeError):
     pass
 
 
+class AcquisitionFailed(StartupError):
+    """Frames arrive, but the whole-frame search did not find the swimmer."""
+
+
+def init_target(
+    tracker, est, cam_map, frame: Frame, bbox, heading_hint_rad: float, point=None
+) -> Measurement:
+    """(Re)initialise the tracker on the body inside bbox (u, v, w, h) px of frame, or, when
+    point (u, v) is given and the tracker can (`init_at_point`), around that point; then seed
+    the filter there. The heading is the image's axis on the branch nearest the hint (the
+    body is symmetric end to end). Not RT-safe."""
+    if point is not None:
+        tracker.init_at_point(frame.image, point)
+    else:
+        tracker.init(frame.image, bbox)
+    m = to_measurement(tracker.update(frame.image), cam_map, heading_hint_rad, frame.t_ns)
+    heading = heading_hint_rad if m.heading_rad is None else m.heading_rad
+    est.reset(m.x_mm, m.y_mm, heading, frame.t_ns)
+    return m
+
+
+@dataclass(frozen=True)
+class FirstDeadline:
+    period_ns: int  # the tick period (sync = camera: the camera's frame period)
+    t0_ns: int | None  # the first deadline (None: at once)
+    lock: CameraPhaseLock | None  # sync = camera: keeps the ticks on the frames
+    arrival_ns: int  # when the newest frame arrived
+    frame: Frame  # the newest frame (tracked when a swimmer is targeted)
+
+
 @dataclass
 class StartUp:
     clock: Clock
@@ -40,9 +72,13 @@ class StartUp:
     est: object
     cam_map: object
     log: object  # firmware_host.runlog.RunLog
-    track: Callable[[Frame, np.ndarray], Measurement]  # the tick's tracking, into a row
     stale_ns: int  # a frame older than this on arrival is not fresh
-    n_columns: int  # of a tick row (track() writes into a scratch one)
+    cancelled: Callable[[], bool] = lambda: False  # a signal came: give up at once
+    targeted: bool = False  # the swimmer was found: settle() tracks every frame
+
+    def _check(self) -> None:
+        if self.cancelled():
+            raise StartupError("cancelled by a signal")
 
     def acquire_swimmer(self, heading_hint_rad: float, poll_ns: int) -> Frame:
         """The first frame, with the swimmer found in it and the filter seeded from it."""
@@ -50,23 +86,20 @@ class StartUp:
         t_end = clock.now_ns() + _WAIT_NS
         frame = None
         while frame is None and clock.now_ns() < t_end:
+            self._check()
             clock.sleep_until(clock.now_ns() + poll_ns)
             frame = self.camera.read()
+        self._check()
         if frame is None:
             raise StartupError("no camera frame within 2 s")
         bbox = self.acquire(frame.image)
         if bbox is None:
-            raise StartupError("swimmer not found in the first frame")
-        self.tracker.init(frame.image, bbox)
-        r = self.tracker.update(frame.image)
-        x_mm, y_mm = self.cam_map.to_mm(*r.center)
-        heading = heading_hint_rad
-        if r.heading is not None:
-            # The body is symmetric end to end: take the branch nearest the path's start.
-            heading = resolve_heading(self.cam_map.heading_to_mm(r.heading, r.center), heading)
-        self.est.reset(x_mm, y_mm, heading, frame.t_ns)
+            raise AcquisitionFailed("swimmer not found in the first frame")
+        m = init_target(self.tracker, self.est, self.cam_map, frame, bbox, heading_hint_rad)
+        self.targeted = True
+        heading = heading_hint_rad if m.heading_rad is None else m.heading_rad
         self.log.event(
-            f"acquired swimmer at ({x_mm:.2f}, {y_mm:.2f}) mm, "
+            f"acquired swimmer at ({m.x_mm:.2f}, {m.y_mm:.2f}) mm, "
             f"heading {heading * _DEG:.1f} deg, bbox {tuple(round(v) for v in bbox)}"
         )
         return frame
@@ -77,14 +110,15 @@ class StartUp:
         time, frame) for the fresh ones; the last is the newest frame tracked."""
         clock, cam = self.clock, self.camera
         t_end = clock.now_ns() + _WAIT_NS
-        scratch = np.full(self.n_columns, np.nan)
         got: list[tuple[int, Frame]] = []
         while len(got) < n_frames and clock.now_ns() < t_end:
+            self._check()
             clock.sleep_until(clock.now_ns() + _POLL_NS)
             f = cam.read()
             if f is not None:
                 now = clock.now_ns()
-                self.est.update(self.track(f, scratch))
+                if self.targeted:
+                    self.est.update(track_frame(self.tracker, self.est, self.cam_map, f)[1])
                 if now - f.t_ns <= self.stale_ns:
                     got.append((now, f))
         if len(got) < n_frames:
@@ -106,3 +140,22 @@ class StartUp:
             )
         delay = min(a - f.t_ns for a, f in got[1:])
         return period, f2.t_ns + delay, f2
+
+    def first_deadline(self, sync: str, period_ns: int, sync_offset_ns: int) -> FirstDeadline:
+        """sync = fixed: the ticks begin at once at period_ns, after one fresh frame.
+        sync = camera: at the camera's period, each tick sync_offset_ns after a frame is due
+        to arrive (one period later than the newest; later still if that moment has passed)."""
+        if sync != "camera":
+            ((arrival_ns, frame),) = self.settle(1)
+            return FirstDeadline(period_ns, None, None, arrival_ns, frame)
+        period, arrival_ns, frame = self.lock_to_camera()
+        t0 = arrival_ns + period + sync_offset_ns
+        now = self.clock.now_ns()
+        if t0 <= now:  # the last frame came late: lock onto a later one
+            t0 += ((now - t0) // period + 1) * period
+        lock = CameraPhaseLock(period, t0 - (frame.t_ns + period))
+        self.log.event(
+            f"camera sync: period {period} ns ({1e9 / period:.3f} Hz), "
+            f"ticks {(t0 - frame.t_ns - period) / 1e6:.3f} ms after each capture"
+        )
+        return FirstDeadline(period, t0, lock, arrival_ns, frame)

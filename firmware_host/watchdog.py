@@ -48,6 +48,15 @@ class Watchdog:
         self._progress_ns = int(t_ns)  # when the progress last gained progress_min_mm
         self._s_low_mm = math.inf  # the lowest progress since then
 
+    def restart_progress(self, t_ns: int) -> None:
+        """The path begins (again) at t_ns: an operator's START, a new path. RT-safe."""
+        self._progress_ns = int(t_ns)
+        self._s_low_mm = math.inf
+
+    def clear_lost(self) -> None:
+        """A new target was selected: any loss episode of the old one ends. RT-safe."""
+        self._lost_since_ns = None
+
     def frame(self, now_ns: int, frame: Frame | None) -> str | None:
         """A tick's camera result (None: no new frame). RT-safe."""
         if frame is None:

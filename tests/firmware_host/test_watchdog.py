@@ -98,6 +98,20 @@ def test_jostling_back_and_forth_in_place_is_no_progress_but_a_restarted_path_is
     assert wd.progress(1900 * MS, 0.7) is None
 
 
+def test_an_operator_start_restarts_the_progress_clock_and_a_new_target_ends_a_loss():
+    wd = Watchdog(SafetyParams(progress_timeout_s=1.0, progress_min_mm=0.5, lost_timeout_s=0.1))
+    wd.start(0)
+    wd.progress(0, 5.0)
+    assert wd.progress(1000 * MS + 1, 5.0) is not None  # paused a second: stalled ...
+    wd.restart_progress(3000 * MS)  # ... but START after the pause begins the clock anew
+    assert wd.progress(4000 * MS, 5.0) is None
+    assert wd.progress(4000 * MS + 1, 5.0) is not None
+    wd.tracking(10 * MS, meas(10 * MS, lost=True))
+    assert wd.tracking(200 * MS, None) is not None
+    wd.clear_lost()  # the operator selected the swimmer again
+    assert wd.tracking(300 * MS, None) is None
+
+
 def test_region_and_a_non_finite_pose_trip():
     wd = Watchdog(SafetyParams(region_radius_mm=10.0))
     assert wd.pose(Pose(0, 6.0, 8.0, 0.0)) is None  # exactly on the radius

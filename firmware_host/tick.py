@@ -1,0 +1,308 @@
+"""One tick, left to right (DESIGN.md), into one record:
+
+    camera.read -> track -> estimate -> control -> actuate
+
+`Tick.step(deadline_ns)` makes the five calls, times each with time.perf_counter_ns, and
+returns the tick's record (a firmware_host.ticklog row): what was measured, estimated,
+commanded and the state the tick ended in. The watchdog judges the values the stages
+computed; any fault or exception trips firmware_host.safety in this very tick, so the record
+of the tick that saw it already shows SAFE and zero currents. Truth (the simulated bench
+only) is logged for scoring after the stages, never fed to one.
+
+What the loop around it owns (firmware_host.loop): deadlines, the scheduling columns of the
+record (start_late_us, slack_us, skipped, housekeeping_us), start-up and teardown. What the
+operator may change between ticks (firmware_host.operator): `mode`, `manual`, `servo`,
+`targeted`.
+"""
+
+from __future__ import annotations
+
+import math
+import resource
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from firmware_host.safety import Safety, State
+from firmware_host.ticklog import IDX, PHASE_NAMES, STATE_NAMES, TickLog
+from firmware_host.watchdog import Watchdog
+from hal import Camera, Clock, CoilCalibration, FieldCommand, Frame, Measurement, Pose
+from tracker.measurement import to_measurement
+
+_STATE = {n: i for i, n in enumerate(STATE_NAMES)}
+_PHASE = {n: i for i, n in enumerate(PHASE_NAMES)}
+_DEG = 180.0 / math.pi
+_NAN = math.nan
+_COMMAND = tuple(
+    IDX[c] for c in ("b_gauss", "f_hz", "direction_deg", "i_x_amp", "i_y_amp", "i_z_amp")
+)
+_I = IDX  # short: rec[_I["b_gauss"]]
+
+# What the control stage does while RUNNING (the operator switches it; "path" otherwise).
+PATH, MANUAL, HOLD = "path", "manual", "hold"
+
+
+def track_frame(tracker, est, camera_map, frame: Frame) -> tuple[object, Measurement]:
+    """Track one frame from the filter's prediction at its capture: (TrackResult,
+    Measurement). Shared by the tick and start-up. RT-safe."""
+    p = est.predict_ahead(frame.t_ns)
+    r = tracker.update(frame.image, camera_map.to_px(p.x_mm, p.y_mm))
+    return r, to_measurement(r, camera_map, p.heading_rad, frame.t_ns)
+
+
+def stage_fault(stage: str, e: Exception) -> str:
+    """The reason a trip gives for an exception raised in a stage."""
+    if stage == "camera":
+        return f"camera error: {type(e).__name__}: {e}"
+    if stage in ("coil write", "coil sense"):
+        return f"coil driver error: {type(e).__name__}: {e}"
+    return f"exception in {stage}: {type(e).__name__}: {e}"
+
+
+class Tick:
+    """The stages of one tick, wired once (capabilities resolved by the caller)."""
+
+    def __init__(
+        self,
+        *,
+        clock: Clock,
+        camera: Camera,
+        tracker,
+        estimator,
+        servo,
+        coil_cal: CoilCalibration,
+        camera_map,
+        safety: Safety,
+        watchdog: Watchdog,
+        records: TickLog,
+        delay_ns: int,
+        sense: Callable[[], tuple[float, float, float] | None] | None = None,
+        pet: Callable[[], None] | None = None,
+        truth: Callable[[], object] | None = None,
+        frame_truth: Callable[[int], tuple[float, float]] | None = None,
+        stop_at_end: bool = True,
+    ) -> None:
+        self.clock = clock
+        self.camera = camera
+        self.tracker = tracker
+        self.est = estimator
+        self.servo = servo
+        self.cal = coil_cal
+        self.cam_map = camera_map
+        self.safety = safety
+        self.wd = watchdog
+        self.records = records
+        self.delay_ns = int(delay_ns)
+        self._sense = sense  # CurrentSense.measured_amp_a, or None
+        self._pet = pet  # DeadMan.pet, or None
+        self._truth = truth
+        self._frame_truth = frame_truth
+        # Without an operator the run ends STOPPED at the end of the path; with one, the field
+        # goes to zero there and the loop waits for the operator's next path.
+        self.stop_at_end = stop_at_end
+        self.mode = PATH
+        self.manual: FieldCommand | None = None  # the operator's field in manual mode
+        self.targeted = True  # a swimmer is being tracked (False: acquisition failed)
+        self.done = False  # the servo reached the end of its path
+        self.stop_reason: str | None = None
+        self.prev_deadline_ns = 0
+        self.frame_t_ns: int | None = None  # the newest frame the estimator has seen
+        self.tick_frame_t_ns: int | None = None  # this tick's new frame, if any
+        self.last_frame: Frame | None = None  # the newest frame read (operator, console)
+
+    # ---- the tick -----------------------------------------------------------------------------
+    def step(self, deadline_ns: int) -> np.ndarray:
+        """One tick; returns its record. Never raises: a fault or an exception trips SAFE in
+        this very tick. RT-safe: no allocation beyond small objects, no I/O but the devices."""
+        pc = time.perf_counter_ns
+        rec = self.records.new_record()
+        # thread_time_ns for CPU time: getrusage's utime/stime come in scheduler ticks here
+        ru0 = resource.getrusage(resource.RUSAGE_THREAD)
+        cpu0 = time.thread_time_ns()
+        t0 = pc()
+        t1 = t2 = t3 = t4 = -1
+        rec[_I["tick"]] = self.records.n - 1
+        rec[_I["t_ns"]] = deadline_ns
+        self.tick_frame_t_ns = None
+        stage = "camera"
+        fault = None
+        wrote = False
+        try:
+            frame = self.camera.read()
+            t1 = pc()
+            stage = "track"
+            fault, meas = self._track(deadline_ns, frame, rec)
+            t2 = pc()
+            stage = "estimate"
+            pose = self._estimate(deadline_ns, meas, rec)
+            t3 = pc()
+            stage = "control"
+            cmd = self._control(deadline_ns, pose, rec)
+            t4 = pc()
+            stage = "actuate"
+            fault = fault or self._check(deadline_ns, meas, pose, rec)
+            if fault is None:
+                stage = "coil write"
+                wrote = self._actuate(deadline_ns, cmd, rec)
+                stage = "coil sense"
+                self._read_sense(rec)
+        except Exception as e:  # any exception -> SAFE, in this tick
+            fault = stage_fault(stage, e)
+        self._end(rec, fault, wrote)
+        t5 = pc()
+        cpu5 = time.thread_time_ns()
+        ru5 = resource.getrusage(resource.RUSAGE_THREAD)
+        self._log_truth(rec)
+        rec[_I["camera_us"]] = (t1 - t0) / 1e3 if t1 >= 0 else _NAN
+        rec[_I["track_us"]] = (t2 - t1) / 1e3 if t2 >= 0 else _NAN
+        rec[_I["estimate_us"]] = (t3 - t2) / 1e3 if t3 >= 0 else _NAN
+        rec[_I["control_us"]] = (t4 - t3) / 1e3 if t4 >= 0 else _NAN
+        rec[_I["actuate_us"]] = (t5 - t4) / 1e3 if t4 >= 0 else _NAN
+        rec[_I["tick_us"]] = (t5 - t0) / 1e3
+        rec[_I["tick_cpu_us"]] = (cpu5 - cpu0) / 1e3
+        rec[_I["page_faults"]] = ru5.ru_minflt - ru0.ru_minflt + ru5.ru_majflt - ru0.ru_majflt
+        rec[_I["ctx_switches"]] = ru5.ru_nvcsw - ru0.ru_nvcsw + ru5.ru_nivcsw - ru0.ru_nivcsw
+        return rec
+
+    # ---- the stages ---------------------------------------------------------------------------
+    def _track(self, deadline_ns: int, frame: Frame | None, rec: np.ndarray):
+        """The camera's verdict (watchdog) and, on a good new frame, the measurement."""
+        fault = self.wd.frame(deadline_ns, frame)
+        if frame is None:
+            return fault, None
+        self.last_frame = frame
+        rec[_I["frame_seq"]] = frame.seq
+        rec[_I["frame_t_ns"]] = frame.t_ns
+        if fault is not None:
+            return fault, None
+        self.frame_t_ns = self.tick_frame_t_ns = frame.t_ns
+        if not self.targeted:  # nothing to track until the operator selects the swimmer
+            return None, None
+        r, meas = track_frame(self.tracker, self.est, self.cam_map, frame)
+        rec[_I["meas_x_mm"]] = meas.x_mm
+        rec[_I["meas_y_mm"]] = meas.y_mm
+        h = meas.heading_rad
+        rec[_I["meas_heading_deg"]] = _NAN if h is None else h * _DEG
+        rec[_I["track_score"]] = r.score
+        rec[_I["lost"]] = 1.0 if r.lost else 0.0
+        return None, meas
+
+    def _estimate(self, deadline_ns: int, meas: Measurement | None, rec: np.ndarray):
+        if not self.targeted:
+            return None
+        if meas is not None:
+            self.est.update(meas)
+        # Latency compensation: control the pose at the moment the new field takes effect.
+        pose = self.est.predict_ahead(deadline_ns + self.delay_ns)
+        rec[_I["est_x_mm"]] = pose.x_mm
+        rec[_I["est_y_mm"]] = pose.y_mm
+        rec[_I["est_heading_deg"]] = pose.heading_rad * _DEG
+        return pose
+
+    def _control(self, deadline_ns: int, pose: Pose | None, rec: np.ndarray):
+        """The field to command this tick, or None when nothing may be written (not RUNNING,
+        or the path ended and the run stops)."""
+        dt_s = (deadline_ns - self.prev_deadline_ns) * 1e-9  # > period after a skip
+        self.prev_deadline_ns = deadline_ns
+        if self.safety.state is not State.RUNNING:
+            rec[_I["phase"]] = _PHASE[HOLD]
+            return None
+        if self.mode == MANUAL:
+            rec[_I["phase"]] = _PHASE[MANUAL]
+            return self.manual if self.manual is not None else self._zero_field()
+        if self.mode == HOLD:
+            rec[_I["phase"]] = _PHASE[HOLD]
+            return self._zero_field()
+        out = self.servo.step(pose, dt_s)
+        rec[_I["ref_x_mm"]] = out.x_d_mm
+        rec[_I["ref_y_mm"]] = out.y_d_mm
+        rec[_I["ref_heading_deg"]] = out.theta_d_rad * _DEG
+        rec[_I["s_mm"]] = out.s_mm
+        rec[_I["cross_track_mm"]] = out.cross_track_mm
+        rec[_I["heading_err_deg"]] = out.heading_error_rad * _DEG
+        rec[_I["phase"]] = _PHASE.get(out.phase, 0)
+        if out.done:
+            self.done = True
+            return None if self.stop_at_end else self._zero_field()
+        return out.cmd
+
+    def _check(self, deadline_ns: int, meas, pose: Pose | None, rec: np.ndarray) -> str | None:
+        """The watchdog on what the stages computed; only what drives the coils is judged."""
+        lost = self.wd.tracking(deadline_ns, meas) if self.targeted else None
+        driving = self.safety.state is State.RUNNING and self.mode != HOLD
+        fault = None
+        if driving:
+            fault = lost or self.wd.pose(pose)
+            if fault is None and self.mode == PATH:
+                fault = self.wd.progress(deadline_ns, rec[_I["s_mm"]])
+        return fault or self.wd.running_time(self.clock.now_ns() - deadline_ns)
+
+    def _actuate(self, deadline_ns: int, cmd: FieldCommand | None, rec: np.ndarray) -> bool:
+        if self._pet is not None:  # the hardware dead-man: the host is alive
+            self._pet()
+        if cmd is None:
+            return False
+        currents = self.cal.currents_for(cmd)
+        t_apply = deadline_ns + self.delay_ns
+        if not self.safety.write(currents, t_apply):
+            return False
+        # the command takes effect at t_apply, or at once if written after it
+        if self.frame_t_ns is not None:
+            t_effect = max(t_apply, self.clock.now_ns())
+            rec[_I["latency_us"]] = (t_effect - self.frame_t_ns) / 1e3
+        rec[_I["b_gauss"]] = cmd.b_gauss
+        rec[_I["f_hz"]] = cmd.f_hz
+        rec[_I["direction_deg"]] = cmd.direction_rad * _DEG
+        rec[_I["i_x_amp"]], rec[_I["i_y_amp"]], rec[_I["i_z_amp"]] = currents.amp_a
+        return True
+
+    def _read_sense(self, rec: np.ndarray) -> None:
+        if self._sense is None:
+            return
+        amp = self._sense()  # what the coils carry now
+        if amp is not None:
+            rec[_I["sense_x_amp"]], rec[_I["sense_y_amp"]], rec[_I["sense_z_amp"]] = amp
+
+    # ---- the end of the tick ------------------------------------------------------------------
+    def _end(self, rec: np.ndarray, fault: str | None, wrote: bool) -> None:
+        if fault is not None:
+            self.safety.trip(fault)
+        elif self.done and self.stop_at_end and self.stop_reason is None:
+            self.stop_reason = "path completed"  # zero the coils in this very tick
+            self.safety.stop(self.stop_reason)
+        if not wrote or self.safety.state is not State.RUNNING:
+            zero_command(rec)
+        rec[_I["state"]] = _STATE[self.safety.state.value]
+
+    def trip(self, rec: np.ndarray, reason: str) -> None:
+        """A fault found after the tick (hard limit, miss streak): SAFE, and this tick's
+        record says so. Never raises."""
+        self.safety.trip(reason)
+        zero_command(rec)
+        rec[_I["state"]] = _STATE[self.safety.state.value]
+
+    def _log_truth(self, rec: np.ndarray) -> None:
+        """Scoring only: never fed back, but a failure here is a fault like any other."""
+        try:
+            if self._truth is not None:
+                tr = self._truth()
+                rec[_I["true_x_mm"]] = tr.x_mm
+                rec[_I["true_y_mm"]] = tr.y_mm
+                rec[_I["true_heading_deg"]] = tr.heading_rad * _DEG
+            seq = rec[_I["frame_seq"]]
+            if self._frame_truth is not None and not math.isnan(seq):
+                rec[_I["frame_true_x_mm"]], rec[_I["frame_true_y_mm"]] = self._frame_truth(int(seq))
+        except Exception as e:
+            self.trip(rec, f"exception in truth logging: {type(e).__name__}: {e}")
+
+    def _zero_field(self) -> FieldCommand:
+        """B = 0 while RUNNING (hold, manual with the dead-man released): written every tick
+        so the coils carry zero whatever they carried before."""
+        return FieldCommand(0.0, 0.0, 0.0)
+
+
+def zero_command(rec: np.ndarray) -> None:
+    """The coils are commanded to zero this tick. RT-safe."""
+    for i in _COMMAND:
+        rec[i] = 0.0
