@@ -192,6 +192,7 @@ class ClosedLoop:
                 return self._result(sched, periods, grants, gcp)
             self.period_ns = period_ns = first.period_ns
             self.tick.frame_t_ns = first.frame.t_ns
+            self.tick.last_frame = first.frame
             self.wd.start(first.arrival_ns, first.frame.seq, first.frame.t_ns)
             sched = Scheduler(clock, period_ns)
             self.safety.arm()
@@ -210,11 +211,11 @@ class ClosedLoop:
                 skipped = sched.finish_tick(end)
                 periods += 1 + skipped
                 self._after_tick(rec, sched, deadline, end, skipped)
+                self._publish(rec)  # every record, the run's last one too
                 if not self._goes_on():
                     break
                 if first.lock is not None:
                     sched.shift(first.lock.correction_ns(deadline, self.tick.tick_frame_t_ns))
-                self._publish(rec)
                 self._housekeeping(rec, sched, gcp)
             if self.safety.state in (State.RUNNING, State.ARMED):
                 reason = self.tick.stop_reason or f"duration {self.rp.duration_s} s reached"
