@@ -213,3 +213,36 @@ def test_set_path_with_points_follows_them_to_the_end(tmp_path):
     running = col(result, "phase") == PH["follow"]
     assert np.abs(col(result, "cross_track_mm")[running][30:]).max() < 1.5
     assert col(result, "b_gauss")[-1] == 0.0  # the end of the path: field to zero
+
+
+@pytest.mark.parametrize("tracker_has_init_at_point", [False, True])
+def test_select_point_grows_a_box_around_the_click_and_tracks_from_there(
+    tmp_path, tracker_has_init_at_point
+):
+    script = Script({11: cmd(2, Kind.START), 150: cmd(3, Kind.STOP)})
+    rig = make_rig(tmp_path, ["run.duration_s=3"], commands=script)
+    rig.loop.acquire = lambda image: None
+    tracker = rig.loop.tick.tracker
+    clicks = []
+    if tracker_has_init_at_point:  # the tracker engineer's MSFTM.init_at_point, stood in for
+
+        def init_at_point(image, uv):
+            clicks.append(uv)
+            tracker.init(image, (uv[0] - 45.0, uv[1] - 45.0, 90.0, 90.0))
+
+        tracker.init_at_point = init_at_point
+
+    def click_at_10(n):
+        if n != 10:
+            return None
+        u, v = rig.bench.frame_truth(rig.loop.tick.last_frame.seq).centre_px
+        return cmd(1, Kind.SELECT_POINT, u + 2.0, v - 2.0)  # a click near the body's middle
+
+    script.every = click_at_10
+    result = run(rig)
+    assert script.ack_of(1).ok and script.ack_of(2).ok, script.acks
+    assert len(clicks) == (1 if tracker_has_init_at_point else 0)
+    err = np.hypot(col(result, "meas_x_mm") - col(result, "true_x_mm"),
+                   col(result, "meas_y_mm") - col(result, "true_y_mm"))  # fmt: skip
+    assert np.nanmax(err[11:]) < 1.0
+    assert (col(result, "state")[11:150] == ST["RUNNING"]).all()
