@@ -236,7 +236,9 @@ class Tick:
             fault = lost or self.wd.pose(pose)
             if fault is None and self.mode == PATH:
                 fault = self.wd.progress(deadline_ns, rec[_I["s_mm"]])
-        return fault or self.wd.running_time(self.clock.now_ns() - deadline_ns)
+        if fault is None and self.safety.state is State.RUNNING:  # ARMED / SAFE: at zero
+            fault = self.wd.running_time(self.clock.now_ns() - deadline_ns)
+        return fault
 
     def _actuate(self, deadline_ns: int, cmd: FieldCommand | None, rec: np.ndarray) -> bool:
         if self._pet is not None:  # the hardware dead-man: the host is alive
