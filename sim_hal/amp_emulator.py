@@ -3,15 +3,19 @@
 `AmpEmulator().start()` opens a pty pair and returns the slave's device name; a real
 pyserial port opened on that name talks to the emulator's background thread exactly as to
 the amplifier. Fault injection: dropped and late acknowledgements, overtemperature (set the
-heat-sink temperature), any latched fault flag, and the watchdog. For hardware-in-the-loop
-runs, on_output(SinusoidSet) is called whenever the currents the amplifier makes change
-(SET, output on/off, a fault), e.g. to drive the simulated bench's coils.
+heat-sink temperature), any latched fault flag, the watchdog, and a hostile line: bytes before
+the next reply (a stray byte, a garbage line, a 200 kB line), a hang (nothing read is
+answered until resume()) and a disconnect (the pty goes away, as an unplugged USB adapter).
+For hardware-in-the-loop runs, on_output(SinusoidSet) is called whenever the currents the
+amplifier makes change (SET, output on/off, a fault), e.g. to drive the simulated bench's
+coils.
 
 The thread is bounded: it stops itself after `idle_stop_s` without a request or after
 `max_lines` requests, and stop() joins it. Its only notion of time is the select() poll:
 each poll that times out counts `poll_s` of idle time (a lower bound of the real idle
 time), which is what the watchdog and the self-stop use; advance_idle_ms() adds idle time
-without waiting, for tests.
+without waiting, for tests. Each watchdog expiry is recorded in watchdog_trips with the idle
+time the emulator had counted and the monotonic time it happened (for the SIGKILL test).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import os
 import re
 import select
 import threading
+import time
 import tty
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -93,6 +98,11 @@ class AmpEmulator:
         self.port: str | None = None
         self.received: list[str] = []  # every request line, in order (bounded by max_lines)
         self.stopped_because: str | None = None
+        self._inject: list[bytes] = []  # sent just before the next reply
+        self._hang = False
+        self._disconnect = False
+        self.last_request_ns = 0  # time.monotonic_ns() of the last request that reset the watchdog
+        self.watchdog_trips: list[tuple[float, int]] = []  # (idle ms counted, monotonic ns)
 
     # ---- lifecycle --------------------------------------------------------------------------
     def start(self) -> str:
@@ -150,6 +160,38 @@ class AmpEmulator:
             self._state.output = False
         self._notify()
 
+    def inject_before_next_reply(self, data: bytes) -> None:
+        """Send these bytes just before the next reply (line noise)."""
+        with self._lock:
+            self._inject.append(bytes(data))
+
+    def stray_byte(self) -> None:
+        """One noise byte glued to the front of the next reply."""
+        self.inject_before_next_reply(b"\x07")
+
+    def garbage_line(self) -> None:
+        """A whole line of garbage before the next reply."""
+        self.inject_before_next_reply(b"\xff\xfe?? noise ##\n")
+
+    def long_line(self, n_bytes: int = 200_000, newline: bool = True) -> None:
+        """A runaway line of n_bytes (with or without its terminator) before the next reply."""
+        self.inject_before_next_reply(b"A" * n_bytes + (b"\n" if newline else b""))
+
+    def hang(self) -> None:
+        """Stop answering (requests are read and ignored: a frozen firmware) until resume()."""
+        with self._lock:
+            self._hang = True
+
+    def resume(self) -> None:
+        with self._lock:
+            self._hang = False
+
+    def disconnect(self) -> None:
+        """The device goes away: the pty is closed, the host's port fails (EIO / hang-up)."""
+        self._disconnect = True
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
     def advance_idle_ms(self, ms: float) -> None:
         """Count ms of silence on the line now (the watchdog sees it)."""
         with self._lock:
@@ -196,11 +238,18 @@ class AmpEmulator:
         if s.watchdog_ms and s.output and self._idle_ms >= s.watchdog_ms:
             s.output = False
             s.flags |= FLAG_WDG
+            self.watchdog_trips.append((self._idle_ms, time.monotonic_ns()))
 
     def _serve(self) -> None:
         buf = b""
         idle_s = 0.0
         while not self._stop.is_set():
+            if self._disconnect:
+                for fd in (self._master, self._slave):
+                    os.close(fd)
+                self._master = self._slave = -1
+                self.stopped_because = "disconnected"
+                return
             ready, _, _ = select.select([self._master], [], [], self.poll_s)
             if not ready:
                 idle_s += self.poll_s
@@ -236,7 +285,8 @@ class AmpEmulator:
         if m:
             tag, line = m.group(1), m.group(2)
         with self._lock:
-            self._idle_ms = 0.0
+            if self._hang:
+                return
             self._state.requests += 1
             self._check_temperature()
             if len(raw) > MAX_LINE:
@@ -246,6 +296,11 @@ class AmpEmulator:
                     reply = "OK" + "".join(" " + v for v in self._execute(line.split()))
                 except _Refused as e:
                     reply = f"ERR {e.code} {_ERR[e.code]}"
+            # Only a request the amplifier understood resets the watchdog (docs): line noise
+            # from a dying host or a failing adapter must not keep the coils on.
+            if reply.startswith(("OK", "ERR 3", "ERR 4")):
+                self._idle_ms = 0.0
+                self.last_request_ns = time.monotonic_ns()
             drop = self._drop > 0
             self._drop -= drop
             hold = not drop and self._hold > 0
@@ -261,9 +316,12 @@ class AmpEmulator:
         if hold:
             self._held.append(data)
             return
-        out = b"".join(self._held) + data
+        with self._lock:
+            noise, self._inject = b"".join(self._inject), []
+        out = b"".join(self._held) + noise + data
         self._held.clear()
-        os.write(self._master, out)
+        while out:  # a 200 kB injection is more than one write of a pty takes
+            out = out[os.write(self._master, out) :]
 
     def _execute(self, words: list[str]) -> list[str]:
         """One request (lock held); returns the values after OK, raises _Refused."""

@@ -8,6 +8,7 @@ import pytest
 
 from hal import SinusoidSet
 from hal.backends.serial_amp import (
+    AmplifierDisconnected,
     AmplifierFault,
     AmplifierTimeout,
     PySerialLines,
@@ -46,7 +47,11 @@ def test_driver_commands_the_emulated_amplifier_over_pyserial(emu):
     assert st.output and st.f_hz == [11.0] * 3
     assert st.amp_a == [1.25, 0.5, 3.0] and st.phase_deg == [0.0, 180.0, -90.0]
     drv.close()
-    assert not emu.snapshot().output and emu.received[-1].endswith("OUT 0")
+    assert (
+        not emu.snapshot().output
+        and emu.received[-2].endswith("OUT 0")
+        and emu.received[-1].endswith("STAT?")
+    )
 
 
 def test_dropped_ack_is_retried_over_the_real_port(emu):
@@ -200,9 +205,143 @@ def test_the_whole_loop_runs_through_the_emulated_amplifier(tmp_path, monkeypatc
     assert hil["final_state"] == "STOPPED" and hil["ticks"] == ref["ticks"] == 150
     sets = [line for line in emu.received if " SET " in line]
     assert len(sets) == 150 + 1  # one per tick, plus the zero at open
-    assert emu.received[-1].endswith("OUT 0") and not emu.snapshot().output
+    assert (
+        emu.received[-2].endswith("OUT 0")
+        and emu.received[-1].endswith("STAT?")
+        and not emu.snapshot().output
+    )
     # SET carries 0.1 mA and 0.001 deg: the trajectories agree to a hundredth of a pixel
     x, y = r_hil.ticks.col("true_x_mm"), r_hil.ticks.col("true_y_mm")
     assert math.hypot(x[-1] - x[0], y[-1] - y[0]) > 3.0  # the swimmer did swim
     assert max(abs(x - r_ref.ticks.col("true_x_mm"))) < 0.001
     assert max(abs(y - r_ref.ticks.col("true_y_mm"))) < 0.001
+
+
+# ---- the hostile line over the real port (issue 11, section 4) ---------------------------
+ONE_AMP = SinusoidSet(5.0, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("inject", ["stray_byte", "garbage_line", "long_line"])
+def test_line_noise_before_a_reply_is_resynchronised_over_the_real_port(emu, inject):
+    drv = driver(emu, timeout_s=0.5, retries=0)  # no retry: the reply itself must be found
+    drv.open()
+    drv.arm()
+    getattr(emu, inject)()
+    drv.write(ONE_AMP, 0)
+    assert emu.snapshot().amp_a[0] == 1.0 and drv.skipped_lines == 1
+    drv.write(ONE_AMP, 0)  # and the line is clean again afterwards
+    assert drv.close() is None and not emu.snapshot().output
+
+
+def test_a_200kB_line_without_a_terminator_costs_one_attempt_and_a_short_message(emu):
+    drv = driver(emu, timeout_s=0.3, retries=1)
+    drv.open()
+    drv.arm()
+    emu.long_line(200_000, newline=False)  # the reply is glued to its end: it is lost
+    drv.write(ONE_AMP, 0)  # the retry's reply comes on a line of its own
+    assert drv.retries_used == 1 and emu.snapshot().amp_a[0] == 1.0
+    drv.close()
+
+
+def test_a_hung_amplifier_times_out_and_is_not_confirmed_zero(emu):
+    drv = driver(emu, timeout_s=0.05, retries=1, reconnects=0)
+    drv.open()
+    drv.arm()
+    drv.write(ONE_AMP, 0)
+    emu.hang()
+    with pytest.raises(AmplifierTimeout):
+        drv.write(ONE_AMP, 0)
+    rep = drv.safe()
+    assert not rep.confirmed and "watchdog turns it off 500 ms" in rep.how
+    emu.resume()
+    assert drv.safe().confirmed  # the amplifier answers again: OUT 0, STAT? says off
+    drv.close()
+
+
+def test_an_unplugged_amplifier_is_reported_as_a_disconnect(emu):
+    drv = driver(emu, timeout_s=0.2)
+    drv.open()
+    drv.arm()
+    emu.disconnect()
+    with pytest.raises(AmplifierDisconnected, match="reconnect failed"):
+        drv.write(ONE_AMP, 0)
+    rep = drv.safe()
+    assert not rep.confirmed and "OUT 0 not confirmed" in rep.how
+    drv.close()
+
+
+def test_line_noise_does_not_pet_the_watchdog(emu):
+    drv = driver(emu, watchdog_ms=100)
+    drv.open()
+    drv.arm()
+    drv.write(ONE_AMP, 0)
+    emu.advance_idle_ms(60)
+    drv._t.write_line("\x01\x02 noise")  # answered ERR 1: not a request it understood
+    drv._t.read_line(0.5)
+    emu.advance_idle_ms(60)
+    assert not emu.snapshot().output and emu.snapshot().flags & FLAG_WDG
+    drv.close()
+
+
+# ---- the host dies (issue 11, section 2) -------------------------------------------------------
+_HOST = """
+import sys, time
+from hal import SinusoidSet
+from hal.backends.serial_amp import SerialAmpDriver, SerialAmpParams
+from hal.current_limits import CurrentLimits
+drv = SerialAmpDriver(SerialAmpParams(port=sys.argv[1], watchdog_ms=int(sys.argv[2]),
+                      timeout_s=1.0), CurrentLimits((3.0, 3.0, 4.0), 50.0))
+drv.open()
+drv.arm()
+s = SinusoidSet(11.0, (2.8, 0.0, 0.0), (0.0, 0.0, 0.0))
+n = 0
+while True:  # a 100 Hz loop, as the bench's: one SET per tick, then the pet
+    drv.write(s, 0)
+    drv.pet()
+    n += 1
+    if n == 5:
+        print("running", flush=True)
+    time.sleep(0.01)
+"""
+
+
+def test_sigkill_of_the_host_turns_the_output_off_within_the_watchdog_time(emu):
+    """The host is SIGKILLed mid-run (no teardown runs); the amplifier's watchdog must turn
+    the 2.8 A off by itself. Judged on the emulator's own clock (its idle count: the time the
+    amplifier's firmware saw pass, which a busy test machine cannot stretch): off after at
+    least watchdog_ms and at most one poll period more. The wall-clock figure is reported."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    watchdog_ms = 200
+    off = threading.Event()
+    emu.on_output = lambda s: off.set() if s.is_zero else None
+    host = subprocess.Popen(
+        [sys.executable, "-c", _HOST, emu.port, str(watchdog_ms)],
+        stdout=subprocess.PIPE,
+        cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))),
+    )
+    try:
+        assert host.stdout.readline() == b"running\n"
+        off.clear()
+        assert emu.currents().amp_a == (2.8, 0.0, 0.0)
+        host.send_signal(signal.SIGKILL)
+        t_kill_ns = time.monotonic_ns()
+        host.wait(timeout=10.0)
+        assert off.wait(timeout=10.0), f"the output stayed on: {emu.snapshot()}"
+    finally:
+        host.kill()
+        host.wait()
+    (idle_ms, t_off_ns), *_ = emu.watchdog_trips
+    assert watchdog_ms <= idle_ms <= watchdog_ms + emu.poll_s * 1e3 + 1e-6
+    assert emu.snapshot().flags & FLAG_WDG and emu.currents().is_zero
+    wall_s = (t_off_ns - emu.last_request_ns) * 1e-9
+    print(
+        f"\nSIGKILL -> output off: emulator clock {idle_ms / 1e3:.3f} s after the last request, "
+        f"wall {wall_s:.3f} s after it, {(t_off_ns - t_kill_ns) * 1e-9:.3f} s after the kill "
+        f"(watchdog {watchdog_ms} ms, poll {emu.poll_s * 1e3:.0f} ms)"
+    )

@@ -9,6 +9,7 @@ import pytest
 
 from hal import SinusoidSet
 from hal.backends.serial_amp import (
+    AmplifierDisconnected,
     AmplifierError,
     AmplifierFault,
     AmplifierTimeout,
@@ -18,6 +19,7 @@ from hal.backends.serial_amp import (
     SerialAmpUnavailable,
 )
 from hal.current_limits import CurrentLimitError, CurrentLimits
+from hal.protocols import DeadMan, Diagnostics, ZeroReport
 from tests.hal.backends.replay import TIMEOUT, ReplayLines, expected_protocol
 
 LIMITS = CurrentLimits((3.0, 3.0, 4.0), 50.0)
@@ -173,31 +175,54 @@ def test_arm_refused_by_a_latched_fault_names_it():
             drv.arm()
 
 
-def test_unreadable_reply_raises():
-    with expected_protocol([("#1 IDN?", "hello")]) as t:
-        with pytest.raises(AmplifierError, match="unreadable reply 'hello'"):
-            driver(t).open()
+def test_a_reply_that_never_becomes_readable_times_out_quoting_it():
+    script = [("#1 IDN?", "hello"), ("#2 IDN?", "hello")]
+    with expected_protocol(script) as t:
+        with pytest.raises(AmplifierTimeout, match="last bad line: unreadable reply 'hello'"):
+            driver(t, retries=1).open()
 
 
-def test_safe_switches_off_and_is_idempotent():
-    script = OPEN + ARM + [("#9 OUT 0", "#9 OK"), ("#10 OUT 0", "#10 OK")]
+def test_safe_switches_off_confirms_by_status_and_is_idempotent():
+    script = OPEN + ARM
+    script += [("#9 OUT 0", "#9 OK"), ("#10 STAT?", "#10 OK 00 31.5 0")]
+    script += [("#11 OUT 0", "#11 OK"), ("#12 STAT?", "#12 OK 00 31.5 0")]
     with expected_protocol(script) as t:
         drv = driver(t)
         drv.open()
         drv.arm()
-        drv.safe()
-        drv.safe()
+        first, second = drv.safe(), drv.safe()
+    assert first == second == ZeroReport(True, "amplifier STAT? says output off after OUT 0")
     assert drv.last_safe_error is None
+
+
+def test_safe_is_not_confirmed_when_the_status_still_says_output_on():
+    script = OPEN + ARM + [("#9 OUT 0", "#9 OK"), ("#10 STAT?", "#10 OK 00 31.5 1")]
+    with expected_protocol(script) as t:
+        drv = driver(t)
+        drv.open()
+        drv.arm()
+        rep = drv.safe()
+    assert not rep.confirmed and "still says output on" in rep.how
+
+
+def test_safe_is_not_confirmed_when_the_status_goes_unanswered():
+    script = OPEN + ARM + [("#9 OUT 0", "#9 OK"), ("#10 STAT?", TIMEOUT)]
+    with expected_protocol(script) as t:
+        drv = driver(t, retries=0)
+        drv.open()
+        drv.arm()
+        rep = drv.safe()
+    assert not rep.confirmed and rep.how.startswith("OUT 0 acknowledged, STAT? unanswered")
 
 
 def test_safe_reconnects_when_the_amplifier_stays_silent():
     first = ReplayLines(OPEN + ARM + [(f"#{n} OUT 0", TIMEOUT) for n in (9, 10)])
-    second = ReplayLines([("#11 OUT 0", "#11 OK")])
+    second = ReplayLines([("#11 OUT 0", "#11 OK"), ("#12 STAT?", "#12 OK 08 31.5 0")])
     ports = iter([first, second])
     drv = SerialAmpDriver(SerialAmpParams(retries=1, reconnects=1), LIMITS, lambda: next(ports))
     drv.open()
     drv.arm()
-    drv.safe()
+    assert drv.safe().confirmed
     first.assert_done()
     second.assert_done()
     assert first.closed and "not acknowledged" in drv.last_safe_error
@@ -223,16 +248,18 @@ def test_safe_never_raises_when_the_port_cannot_be_reopened():
     drv.open()
     drv.arm()
     first.closed = True  # the cable is pulled: writes fail
-    drv.safe()
+    rep = drv.safe()
     first.assert_done()
     assert drv.last_safe_error.count("no such device") == 2
+    assert not rep.confirmed and "watchdog turns it off 500 ms after" in rep.how
+    assert len(rep.how) < 300  # readable for the operator
     drv.close()
 
 
 def test_safe_before_open_does_nothing():
     with expected_protocol([]) as t:
         drv = driver(t)
-        drv.safe()
+        assert drv.safe().confirmed  # nothing was ever switched on by this driver
         drv.close()
 
 
@@ -249,3 +276,138 @@ def test_the_replay_fails_on_a_leftover_and_on_a_wrong_command():
     t = ReplayLines([("#1 IDN?", "#1 OK x,y,z,w")])
     with pytest.raises(AssertionError, match="expected '#1 IDN\\?'"):
         t.write_line("#1 LIM?")
+
+
+# ---- the hostile line (issue 11, section 4) ----------------------------------------------
+SET_1A = "SET 5.0000 1.0000 0.000 0.0000 0.000 0.0000 0.000"
+ONE_AMP = SinusoidSet(5.0, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def armed(t, **kw) -> SerialAmpDriver:
+    drv = driver(t, **kw)
+    drv.open()
+    drv.arm()
+    return drv
+
+
+def test_a_stray_byte_before_a_valid_reply_is_resynchronised_without_a_retry():
+    script = OPEN + ARM + [(f"#9 {SET_1A}", "\x07#9 OK 00")]
+    with expected_protocol(script) as t:
+        drv = armed(t)
+        drv.write(ONE_AMP, 0)
+    assert drv.retries_used == 0 and drv.skipped_lines == 1
+
+
+def test_a_garbage_line_is_skipped_and_the_reply_after_it_taken():
+    script = OPEN + ARM + [(f"#9 {SET_1A}", ("\xff\xfe?? noise", "#9 OK 00"))]
+    with expected_protocol(script) as t:
+        drv = armed(t)
+        drv.write(ONE_AMP, 0)
+    assert drv.retries_used == 0 and drv.skipped_lines == 1
+
+
+def test_garbage_in_place_of_the_reply_is_retried_within_the_deadline():
+    script = OPEN + ARM + [(f"#9 {SET_1A}", "garbage"), (f"#10 {SET_1A}", "#10 OK 00")]
+    with expected_protocol(script) as t:
+        drv = armed(t, retries=1)
+        drv.write(ONE_AMP, 0)
+    assert drv.retries_used == 1
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t_ns = 0
+
+    def __call__(self) -> int:
+        return self.t_ns
+
+
+def test_an_endless_stream_of_garbage_cannot_outlast_the_attempts_timeout():
+    """Every line costs 20 ms of the 50 ms attempt: three lines, then the next attempt."""
+    clock = _Clock()
+
+    class Babbling(ReplayLines):
+        babble = False
+
+        def read_line(self, timeout_s):
+            if not self.babble:
+                return super().read_line(timeout_s)
+            clock.t_ns += 20_000_000
+            return "noise"
+
+    t = Babbling(OPEN + ARM + [(f"#9 {SET_1A}", None), (f"#10 {SET_1A}", None)])
+    drv = SerialAmpDriver(SerialAmpParams(retries=1), LIMITS, lambda: t, now_ns=clock)
+    drv.open()
+    drv.arm()
+    t.babble = True
+    with pytest.raises(AmplifierTimeout, match="after 2 attempts of 0.05 s"):
+        drv.write(ONE_AMP, 0)
+    t.assert_done()
+    assert clock.t_ns == 2 * 3 * 20_000_000  # bounded by the deadline, not by the noise
+
+
+def test_error_text_quotes_a_huge_line_at_a_readable_length():
+    huge = "#9 ERR 2 " + "X" * 200_018
+    script = OPEN + ARM + [("#9 FRQ 1 x", huge)]
+    with expected_protocol(script) as t:
+        drv = armed(t)
+        with pytest.raises(AmplifierError) as e:
+            drv.request("FRQ 1 x")
+    assert len(str(e.value)) < 160 and "... (200020 bytes)" in str(e.value)
+
+
+def test_a_disconnect_is_reported_as_such_after_one_reconnect_attempt():
+    first = ReplayLines(OPEN + ARM)
+    opened = []
+
+    def factory():
+        if not opened:
+            opened.append(first)
+            return first
+        opened.append(None)
+        raise AmplifierDisconnected("cannot open serial port /dev/ttyUSB0: no such device")
+
+    drv = SerialAmpDriver(SerialAmpParams(), LIMITS, factory)
+    drv.open()
+    drv.arm()
+    first.closed = True  # unplugged: the next write fails with OSError
+    with pytest.raises(AmplifierDisconnected, match="reconnect failed: cannot open serial port"):
+        drv.write(ONE_AMP, 0)
+    assert len(opened) == 2  # exactly one reconnect attempt
+    first.assert_done()
+
+
+def test_a_disconnect_that_a_reconnect_cures_resends_the_command_on_the_new_port():
+    first = ReplayLines(OPEN + ARM)
+    second = ReplayLines([(f"#10 {SET_1A}", "#10 OK 00")])
+    ports = iter([first, second])
+    drv = SerialAmpDriver(SerialAmpParams(), LIMITS, lambda: next(ports))
+    drv.open()
+    drv.arm()
+    first.closed = True
+    drv.write(ONE_AMP, 0)
+    first.assert_done()
+    second.assert_done()
+    assert drv.reconnects_used == 1 and drv.retries_used == 0
+
+
+# ---- the dead-man: the amplifier's watchdog ---------------------------------------------------
+def test_pet_is_free_after_a_set_and_an_out_query_on_a_tick_without_one():
+    script = OPEN + ARM + [(f"#9 {SET_1A}", "#9 OK 00"), ("#10 OUT?", "#10 OK 1")]
+    with expected_protocol(script) as t:
+        drv = armed(t)
+        assert isinstance(drv, DeadMan) and drv.dead_man_ms == 500.0
+        drv.write(ONE_AMP, 0)
+        drv.pet()  # the SET already reset the watchdog: nothing sent
+        drv.pet()  # no request since: OUT? resets it
+    assert isinstance(drv, Diagnostics)
+    d = drv.diagnostics()
+    assert d["protections"] == ["amplifier watchdog 500 ms"] and d["dead_man_ms"] == 500.0
+
+
+def test_without_a_watchdog_diagnostics_say_the_output_holds():
+    with expected_protocol(OPEN[:4] + [("#5 WDG 0", "#5 OK"), OPEN[5]]) as t:
+        drv = driver(t, watchdog_ms=0, allow_no_watchdog=True)
+        drv.open()
+    d = drv.diagnostics()
+    assert d["protections"] == [] and d["if_pc_dies"].startswith("none:")
