@@ -5,6 +5,11 @@ them against the installed nidaqmx). The device consumes one sample per 1/fs of 
 from the moment start() is called; when it needs a sample that was never written, the
 generation stops with DAQmx's regeneration error, which the next write() or stop() raises.
 Everything the device ever put on its outputs is kept, so a test can read the waveform.
+
+The backend's stream writer and reader are nidaqmx's own (AnalogMultiChannelWriter/Reader):
+they call `task._interpreter.write_analog_f64` / `read_analog_f64` on the task's handle, so
+the fake tasks carry a small interpreter that routes those two calls to the device model.
+An on-demand write with the streaming buffer size still set fails as DAQmx does (-200217).
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ from nidaqmx.constants import AcquisitionType, RegenerationMode, SampleTimingTyp
 
 GEN_STOPPED_TO_PREVENT_REGEN = -200290
 NOT_ENOUGH_SPACE = -200292
+BUF_SIZE_ON_DEMAND = -200217
+PROPERTY_NOT_SUPPORTED = -200452
 
 
 class FakeDaqError(Exception):
@@ -41,10 +48,27 @@ class VirtualClock:
         self.t_ns += dt_ns
 
 
+class _AllChannels:
+    def __init__(self, supports_idle: bool) -> None:
+        self._supports_idle = supports_idle
+        self._idle = None
+
+    @property
+    def ao_idle_output_behavior(self):
+        return self._idle
+
+    @ao_idle_output_behavior.setter
+    def ao_idle_output_behavior(self, value):
+        if not self._supports_idle:
+            raise FakeDaqError(PROPERTY_NOT_SUPPORTED, "specified property is not supported")
+        self._idle = value
+
+
 class _Channels:
-    def __init__(self) -> None:
+    def __init__(self, supports_idle: bool = True) -> None:
         self.names: list[str] = []
         self.ranges: list[tuple[float, float]] = []
+        self.all = _AllChannels(supports_idle)
 
     def add_ao_voltage_chan(self, physical_channel, min_val=-10.0, max_val=10.0):
         self.names.append(physical_channel)
@@ -56,29 +80,100 @@ class _Channels:
 
 
 class _Timing:
-    def __init__(self) -> None:
+    def __init__(self, coerce=None) -> None:
         self.samp_timing_type = SampleTimingType.ON_DEMAND
         self.rate = 0.0
         self.samps_per_chan = 0
+        self._coerce = coerce  # rate asked -> rate the timebase makes
 
     def cfg_samp_clk_timing(self, rate, sample_mode=AcquisitionType.FINITE, samps_per_chan=1000):
         if sample_mode is not AcquisitionType.CONTINUOUS:
             raise FakeDaqError(-1, "the fake only models continuous generation")
         self.samp_timing_type = SampleTimingType.SAMPLE_CLOCK
-        self.rate = float(rate)
+        self.rate = float(self._coerce(rate) if self._coerce else rate)
         self.samps_per_chan = int(samps_per_chan)
+
+    @property
+    def samp_clk_rate(self) -> float:
+        return self.rate
+
+
+class _Interpreter:
+    """The two interpreter calls nidaqmx's stream writer and reader make."""
+
+    def __init__(self, task) -> None:
+        self.task = task
+
+    def write_analog_f64(self, handle, num_samps, auto_start, timeout, layout, data):
+        assert handle is self.task._handle and data.shape[1] == num_samps
+        assert data.flags.c_contiguous
+        return self.task.write(data, auto_start=auto_start, timeout=timeout)
+
+    def read_analog_f64(self, handle, num_samps, timeout, fill_mode, data):
+        assert handle is self.task._handle and data.flags.c_contiguous
+        return data, self.task._read_into(data, num_samps)
+
+
+class FakeWatchdog:
+    """nidaqmx.system.WatchdogTask on the virtual clock: expires watchdog timeout after the
+    last start/reset_timer, setting its AO expiration states on the AO task's outputs."""
+
+    def __init__(self, clock: VirtualClock, device: str, timeout_s: float, ao=None) -> None:
+        self.clock, self.device, self.timeout_s, self.ao = clock, device, timeout_s, ao
+        self.states: list = []
+        self.running = self.closed = False
+        self.resets = 0
+        self._last_ns = 0
+
+    def cfg_watchdog_ao_expir_states(self, expiration_states):
+        self.states = list(expiration_states)
+        return self.states
+
+    def start(self):
+        self.running, self._last_ns = True, self.clock.now_ns()
+
+    def reset_timer(self):
+        if self.expired:
+            raise FakeDaqError(-201087, "watchdog timer expired")
+        self.resets += 1
+        self._last_ns = self.clock.now_ns()
+
+    @property
+    def expired(self) -> bool:
+        return self.running and self.clock.now_ns() - self._last_ns >= self.timeout_s * 1e9
+
+    def stop(self):
+        self.running = False
+
+    def close(self):
+        self.running, self.closed = False, True
 
 
 class FakeAoTask:
-    def __init__(self, clock: VirtualClock) -> None:
+    def __init__(self, clock: VirtualClock, supports_idle=True, coerce=None) -> None:
         self.clock = clock
-        self.ao_channels = _Channels()
-        self.timing = _Timing()
+        self.ao_channels = _Channels(supports_idle)
+        self.timing = _Timing(coerce)
+        self._handle = object()
+        self._interpreter = _Interpreter(self)
         task = self
 
         class _OutStream:
             regen_mode = RegenerationMode.ALLOW_REGENERATION
-            output_buf_size = 0
+            _task = task
+            _buf_size = 0  # 0: not set (DAQmx chooses)
+
+            @property
+            def output_buf_size(self) -> int:
+                return self._buf_size
+
+            @output_buf_size.setter
+            def output_buf_size(self, n: int) -> None:
+                self._buf_size = int(n)
+
+            @output_buf_size.deleter
+            def output_buf_size(self) -> None:
+                self._buf_size = 0
 
             @property
             def total_samp_per_chan_generated(self) -> int:
@@ -89,6 +184,7 @@ class FakeAoTask:
         self.closed = False
         self.error: FakeDaqError | None = None
         self.fail_next_write: FakeDaqError | None = None
+        self.fail_static_write: FakeDaqError | None = None  # every on-demand write fails
         self._buf: list[np.ndarray] = []  # samples written since start, (3, n) blocks
         self._written = 0
         self._t0_ns = 0
@@ -130,6 +226,10 @@ class FakeAoTask:
             e, self.fail_next_write = self.fail_next_write, None
             raise e
         if self.timing.samp_timing_type is SampleTimingType.ON_DEMAND:
+            if self.out_stream.output_buf_size:
+                raise FakeDaqError(BUF_SIZE_ON_DEMAND, "buffer size set for on-demand timing")
+            if self.fail_static_write is not None:
+                raise self.fail_static_write
             v = np.asarray(data, dtype=float)
             if v.shape != (len(self.ao_channels.names),) or not auto_start:
                 raise FakeDaqError(-1, f"on-demand write of shape {v.shape}")
@@ -184,7 +284,10 @@ class FakeAiTask:
     def __init__(self, ao: FakeAoTask, amp_per_volt: np.ndarray, shunt_ohm: np.ndarray):
         self.ao = ao
         self.ai_channels = _Channels()
-        self.timing = _Timing()
+        self.timing = _Timing(ao.timing._coerce)
+        self._handle = object()
+        self._interpreter = _Interpreter(self)
+        self.in_stream = SimpleNamespace(_task=self)
         self.k = (amp_per_volt * shunt_ohm)[:, None]  # AO volts -> shunt volts
         self.running = False
         self.closed = False
@@ -200,6 +303,20 @@ class FakeAiTask:
         self._read = v.shape[1]
         return new.tolist()
 
+    def _calculate_num_samps_per_chan(self, n):  # nidaqmx.Task's, for an explicit count
+        assert n > 0, "the backend reads an explicit count, never READ_ALL_AVAILABLE"
+        return n
+
+    def _read_into(self, data, n):
+        """The next n samples per channel into data (3, >= n); more than were acquired is
+        DAQmx's timeout error."""
+        v = self.ao.volts()
+        if self._read + n > v.shape[1]:
+            raise FakeDaqError(-200284, f"{n} samples asked, {v.shape[1] - self._read} there")
+        data[:, :n] = v[:, self._read : self._read + n] * self.k
+        self._read += n
+        return n
+
     def stop(self):
         self.running = False
 
@@ -210,16 +327,33 @@ class FakeAiTask:
 class FakeDaqFactory:
     """task_factory for the backend: the first call makes the AO task, the next the AI task."""
 
-    def __init__(self, clock: VirtualClock, gain_a_per_v=(1.0, 1.0, 1.0), shunt_ohm=(0.1,) * 3):
+    def __init__(
+        self,
+        clock: VirtualClock,
+        gain_a_per_v=(1.0, 1.0, 1.0),
+        shunt_ohm=(0.1,) * 3,
+        supports_idle=True,
+        watchdog=True,
+        coerce=None,
+    ):
         self.clock = clock
         self.gain = np.asarray(gain_a_per_v, dtype=float)
         self.shunt = np.asarray(shunt_ohm, dtype=float)
+        self.supports_idle, self.has_watchdog, self.coerce = supports_idle, watchdog, coerce
         self.ao: FakeAoTask | None = None
         self.ai: FakeAiTask | None = None
+        self.wdt: FakeWatchdog | None = None
+
+    def watchdog(self, device: str, timeout_s: float) -> FakeWatchdog:
+        """watchdog_factory for the backend (a chassis without one raises as DAQmx does)."""
+        if not self.has_watchdog:
+            raise FakeDaqError(-200220, f"device {device} has no watchdog timer")
+        self.wdt = FakeWatchdog(self.clock, device, timeout_s, self.ao)
+        return self.wdt
 
     def __call__(self):
         if self.ao is None:
-            self.ao = FakeAoTask(self.clock)
+            self.ao = FakeAoTask(self.clock, self.supports_idle, self.coerce)
             return self.ao
         self.ai = FakeAiTask(self.ao, self.gain, self.shunt)
         return self.ai
@@ -228,6 +362,7 @@ class FakeDaqFactory:
 FAKE_API = SimpleNamespace(
     task=("ao_channels", "ai_channels", "timing", "out_stream", "write", "start", "stop",
           "close", "read"),
-    timing=("cfg_samp_clk_timing", "samp_timing_type"),
+    timing=("cfg_samp_clk_timing", "samp_timing_type", "samp_clk_rate"),
     out_stream=("regen_mode", "output_buf_size", "total_samp_per_chan_generated"),
+    watchdog=("cfg_watchdog_ao_expir_states", "start", "reset_timer", "stop", "close"),
 )  # fmt: skip

@@ -58,6 +58,8 @@ def test_nidaq_streams_without_underflow_and_ramps_down():
         if sensed is not None:
             for got, want in zip(sensed, SMALL.amp_a, strict=True):
                 assert abs(got - want) < 0.1 * want + 0.01
+        zero = drv.safe()
+        assert zero.confirmed, zero.how
     finally:
         drv.close()
     assert drv.stats.last_safe_error is None
@@ -75,6 +77,8 @@ def test_serial_amplifier_identifies_runs_and_switches_off():
             drv.write(SMALL, 0)
         flags, temp_c, out = drv.status()
         assert flags == 0 and out and 0.0 < temp_c < 80.0
+        zero = drv.safe()
+        assert zero.confirmed, zero.how
     finally:
         drv.close()
     assert drv.last_safe_error is None
@@ -94,6 +98,8 @@ def test_usbtmc_generator_identifies_runs_and_switches_off():
         drv.arm()
         for _ in range(5):
             drv.write(SMALL, 0)
+        zero = drv.safe()
+        assert zero.confirmed, zero.how
     finally:
         drv.close()
     assert drv.last_safe_error is None

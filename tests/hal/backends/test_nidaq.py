@@ -29,7 +29,7 @@ LIMITS = CurrentLimits((3.0, 3.0, 4.0), 50.0)
 GAIN = (2.0, 2.0, 1.0)  # A/V
 
 
-def make(ramp_ms=5.0, ahead=3, clock=None, **kw):
+def make(ramp_ms=5.0, ahead=3, clock=None, fake=None, **kw):
     clock = clock or VirtualClock(1_000_000_000)
     p = NiDaqParams(
         sample_rate_hz=FS,
@@ -41,8 +41,10 @@ def make(ramp_ms=5.0, ahead=3, clock=None, **kw):
         f_max_hz=50.0,
         **kw,
     )
-    fac = FakeDaqFactory(clock, GAIN, (p.shunt_ohm_x, p.shunt_ohm_y, p.shunt_ohm_z))
-    drv = NiDaqCoilDriver(p, LIMITS, clock, PERIOD_NS, task_factory=fac)
+    fac = FakeDaqFactory(clock, GAIN, (p.shunt_ohm_x, p.shunt_ohm_y, p.shunt_ohm_z), **(fake or {}))
+    drv = NiDaqCoilDriver(
+        p, LIMITS, clock, PERIOD_NS, task_factory=fac, watchdog_factory=fac.watchdog
+    )
     return drv, fac, clock
 
 
@@ -70,6 +72,11 @@ def test_fake_task_uses_only_names_that_nidaqmx_has():
     for name, cls in ((FAKE_API.task, Task), (FAKE_API.timing, Timing)):
         assert [n for n in name if not hasattr(cls, n)] == []
     assert [n for n in FAKE_API.out_stream if not hasattr(OutStream, n)] == []
+    from nidaqmx.system.watchdog import WatchdogTask
+    from nidaqmx.task.channels import AOChannel
+
+    assert [n for n in FAKE_API.watchdog if not hasattr(WatchdogTask, n)] == []
+    assert hasattr(AOChannel, "ao_idle_output_behavior") and hasattr(AOChannelCollection, "all")
     ao = inspect.signature(AOChannelCollection.add_ao_voltage_chan).parameters
     ai = inspect.signature(AIChannelCollection.add_ai_voltage_chan).parameters
     assert {"min_val", "max_val"} <= set(ao) and {"min_val", "max_val"} <= set(ai)
