@@ -15,6 +15,7 @@ import operator
 from collections.abc import Callable
 
 from hal.messages import SinusoidSet
+from hal.protocols import ZeroReport
 
 _TWO_PI = 2.0 * math.pi
 _ZERO3 = (0j, 0j, 0j)
@@ -91,17 +92,32 @@ class SimCoilDriver:
         self._advance()
         return self._sense()
 
-    def safe(self) -> None:
-        """Zero every output now and disarm. Never raises; idempotent."""
+    def safe(self) -> ZeroReport:
+        """Zero every output now and disarm. Never raises; idempotent.
+
+        Confirmed from the coil model: the reference this DAQ holds is zero and nothing is
+        pending (the coils' sensed current, where there is a sense, is reported beside it:
+        it decays with the coils' L/R after the reference goes to zero)."""
+        note = ""
         try:
             self._advance()  # the old command held until now
-        except Exception:  # safe() must never raise
-            pass
+        except Exception as e:  # safe() must never raise
+            note = f"; the world did not advance: {type(e).__name__}: {e}"
         self._pending.clear()
         self._active = SinusoidSet.zero()
         self._active_phasors = _ZERO3
         self.last_command = self._active
         self.is_armed = False
+        sensed = ""
+        if self._sense is not None:
+            try:
+                i = max(self._sense())
+                sensed = f", coils sensed {i:.3g} A and decaying"
+            except Exception as e:
+                note += f"; sense failed: {type(e).__name__}: {e}"
+        confirmed = self._active.is_zero and not self._pending
+        how = "simulated DAQ reference at zero" if confirmed else "simulated reference not zero"
+        return ZeroReport(confirmed, how + sensed + note)
 
     def close(self) -> None:
         """safe(), then release the device."""

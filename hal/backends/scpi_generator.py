@@ -7,6 +7,7 @@ generators accept them):
 
     *IDN?  *RST  *CLS  SYST:ERR?
     OUTP<c> ON|OFF         OUTP<c>:LOAD INF        (amplifier input is high impedance)
+    OUTP<c>?               (0 / 1, or OFF / ON: how safe() confirms the zero)
     SOUR<c>:FUNC SIN       SOUR<c>:VOLT:UNIT VPP   SOUR<c>:VOLT:OFFS 0
     SOUR<c>:FREQ <Hz>      SOUR<c>:VOLT <Vpp>      SOUR<c>:PHAS <deg>
     PHAS:SYNC              (re-align all channels' phase generators)
@@ -21,6 +22,10 @@ write (all axes by one fraction, so the field plane turns rather than tears): no
 changes a coil current by more than max_step_a. A change of frequency keeps each channel's
 carrier running; PHAS:SYNC then re-aligns the channels (sync_on_frequency_change), which
 resets their carrier phase and is the one step this backend cannot avoid.
+
+No dead-man: a function generator keeps generating whatever the host does, so if the PC dies
+(SIGKILL, a crash, a pulled cable) its outputs stay on until someone switches them off. Every
+exit path that runs at all goes through safe() (close() calls it); `doctor` says so plainly.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ import numpy as np
 from hal.current_limits import CurrentLimits
 from hal.messages import AXES, SinusoidSet
 from hal.params import param
+from hal.protocols import ZeroReport
 
 _DEG = 180.0 / math.pi
 
@@ -197,11 +203,12 @@ class ScpiGeneratorDriver:
         """The per-axis current phasors the generator is set to make now (3,) complex, A."""
         return self._phasor.copy()
 
-    def safe(self) -> None:
-        """Outputs off, amplitude to the minimum. Never raises; idempotent."""
+    def safe(self) -> ZeroReport:
+        """Outputs off, amplitude to the minimum, then OUTP<c>? on every channel to confirm
+        they are off. Never raises; idempotent."""
         self._armed = False
         if self._t is None:
-            return
+            return ZeroReport(True, "generator not open: this driver never switched it on")
         errors = []
         for c in self.channels:
             for cmd in (f"OUTP{c} OFF", f"SOUR{c}:VOLT {self.params.min_vpp:.4f}"):
@@ -211,8 +218,33 @@ class ScpiGeneratorDriver:
                     errors.append(f"{cmd}: {type(e).__name__}: {e}")
         self._phasor[:] = 0.0
         self._sent_vpp = [self.params.min_vpp] * 3
-        if errors:
-            self.last_safe_error = "; ".join(errors)
+        on = []
+        for c in self.channels:
+            try:
+                state = self._t.query(f"OUTP{c}?").strip().upper()
+            except Exception as e:
+                errors.append(f"OUTP{c}?: {type(e).__name__}: {e}")
+                on.append(f"channel {c} unanswered")
+                continue
+            if state not in ("0", "OFF"):
+                on.append(f"channel {c} says {state[:20]!r}")
+        self.last_safe_error = "; ".join(errors) or None
+        if on:
+            return ZeroReport(
+                False, "generator output not confirmed off: " + ", ".join(on) + " (no dead-man)"
+            )
+        return ZeroReport(True, "generator OUTP? says every channel off")
+
+    def diagnostics(self) -> dict[str, object]:
+        """Protections in plain data: a generator has none. Not RT-safe."""
+        return {
+            "backend": "generator",
+            "identity": self.identity,
+            "protections": [],
+            "if_pc_dies": "none: the generator has no dead-man, its outputs stay on",
+            "dead_man_ms": 0.0,
+            "last_safe_error": self.last_safe_error,
+        }
 
     def close(self) -> None:
         """safe(), then release the transport. Never raises."""

@@ -3,6 +3,7 @@ import math
 import pytest
 
 from hal import CoilDriver, FieldCommand, SinusoidSet
+from hal.protocols import ZeroReport
 from sim_hal import SimCoilDriver
 
 from .helpers import COIL_CAL, make_bench
@@ -37,17 +38,17 @@ def test_lifecycle_write_before_arm_raises_and_safe_disarms():
 
 def test_safe_never_raises_even_unopened_twice_or_with_a_failing_world():
     d = SimCoilDriver()
-    d.safe()
-    d.safe()
+    assert d.safe() == d.safe() == ZeroReport(True, "simulated DAQ reference at zero")
 
     def broken():
         raise OSError("world on fire")
 
     d = SimCoilDriver(advance=broken)
     d.open()
-    d.safe()
+    rep = d.safe()
     d.close()
     assert d.last_command.is_zero
+    assert rep.confirmed and "world did not advance: OSError: world on fire" in rep.how
 
 
 def test_bad_sinusoids_are_refused():
@@ -108,8 +109,9 @@ def test_safe_on_the_bench_lets_the_currents_decay_and_the_swimmer_stop():
     b.clock.advance(200_000_000)
     on = b.truth()
     assert min(on.i_amp) > 0.0 and on.b_gauss > 50.0 and on.speed_mm_s > 1.0
-    b.coils.safe()
+    rep = b.coils.safe()
     assert b.coils.last_command.is_zero
+    assert rep.confirmed and rep.how.startswith("simulated DAQ reference at zero, coils sensed")
     b.clock.advance(20_000_000)  # tens of loop time constants
     off = b.truth()
     assert max(off.i_amp) < 1e-6 and off.b_gauss < 1e-4 and off.speed_mm_s == 0.0

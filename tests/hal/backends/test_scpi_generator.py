@@ -11,6 +11,7 @@ from hal import SinusoidSet
 from hal.backends.scpi_generator import ScpiError, ScpiGeneratorDriver, ScpiGeneratorParams
 from hal.backends.usbtmc import UsbtmcTransport
 from hal.current_limits import CurrentLimitError, CurrentLimits
+from hal.protocols import ZeroReport
 from tests.hal.backends.replay import ReplayBulk, ReplayScpi, expected_protocol
 from tests.hal.backends.test_usbtmc import in_frame, out_frame, request_frame
 
@@ -182,19 +183,40 @@ def test_limits_needing_more_than_the_generator_range_are_refused_at_constructio
         ScpiGeneratorDriver(p, LIMITS, lambda: None)
 
 
+OFF = sum(([(f"OUTP{c} OFF", None), (f"SOUR{c}:VOLT 0.0020", None)] for c in (1, 2, 3)), [])
+
+
 def test_safe_turns_outputs_off_and_minimum_amplitude_and_never_raises():
-    off = sum(([(f"OUTP{c} OFF", None), (f"SOUR{c}:VOLT 0.0020", None)] for c in (1, 2, 3)), [])
-    with expected_protocol(OPEN + ARM + off + off, ReplayScpi) as t:
+    confirm = [("OUTP1?", "0"), ("OUTP2?", "0"), ("OUTP3?", "0")]
+    with expected_protocol(OPEN + ARM + OFF + confirm + OFF + confirm, ReplayScpi) as t:
         drv = opened(t)
-        drv.safe()
-        drv.safe()
+        assert drv.safe() == ZeroReport(True, "generator OUTP? says every channel off")
+        assert drv.safe().confirmed
     assert drv.last_safe_error is None
     with expected_protocol(OPEN + ARM, ReplayScpi) as t:
         drv = opened(t)
         t.steps.clear()  # the generator is gone: every command fails
-        drv.safe()
+        rep = drv.safe()
         t.failures.clear()
-    assert drv.last_safe_error.count("AssertionError") == 6
+    assert drv.last_safe_error.count("AssertionError") == 9
+    assert not rep.confirmed and "channel 1 unanswered" in rep.how and "no dead-man" in rep.how
+
+
+def test_a_channel_still_on_after_safe_is_not_confirmed():
+    confirm = [("OUTP1?", "0"), ("OUTP2?", "ON"), ("OUTP3?", "OFF")]
+    with expected_protocol(OPEN + ARM + OFF + confirm, ReplayScpi) as t:
+        rep = opened(t).safe()
+    assert rep == ZeroReport(
+        False, "generator output not confirmed off: channel 2 says 'ON' (no dead-man)"
+    )
+
+
+def test_close_turns_the_outputs_off_first_and_diagnostics_say_there_is_no_dead_man():
+    confirm = [("OUTP1?", "0"), ("OUTP2?", "0"), ("OUTP3?", "0")]
+    with expected_protocol(OPEN + ARM + OFF + confirm, ReplayScpi) as t:
+        drv = opened(t)
+        drv.close()
+    assert t.closed and drv.diagnostics()["if_pc_dies"].startswith("none: the generator has no")
 
 
 def test_driver_over_usbtmc_frames_every_command_of_open():
