@@ -35,3 +35,18 @@ class BenchConfig:
     generator: ScpiGeneratorParams = section(ScpiGeneratorParams)
     usbtmc: UsbtmcParams = section(UsbtmcParams)
     camera: CameraParams = section(CameraParams)
+
+    def __post_init__(self) -> None:
+        # Issue 11: with watchdog_ms = 0 a killed or frozen PC leaves the amplifier driving
+        # the coils indefinitely; the real bench refuses that unless it is asked for by name.
+        sa = self.serial_amp
+        if (
+            self.run.backend == "bench"
+            and self.coil_driver.backend == "serial_amp"
+            and sa.watchdog_ms == 0
+            and not sa.allow_no_watchdog
+        ):
+            raise ValueError(
+                "serial_amp.watchdog_ms = 0 leaves the coils on if the PC dies: set a "
+                "watchdog (e.g. 500 ms), or serial_amp.allow_no_watchdog = true to accept that"
+            )

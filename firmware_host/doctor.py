@@ -7,6 +7,9 @@ Checks, in plain words, what a run on the bench would trip over:
   devices  the chosen coil driver (NI-DAQmx runtime and the AO/AI channels; the serial port;
            the USBTMC instrument) without making any output live, and the chosen camera, opened
            as `run` opens it until its first frame arrives;
+  protections  what zeroes the coils if the PC dies (issue 11): the NI AO idle 0 V and chassis
+           watchdog (asked of the hardware), the amplifier's watchdog (from the config), and
+           the generator's lack of any dead-man. A bench without one is a WARN line;
   usb      every USB device the machine sees (pyusb, else Linux's /sys), with a maker's name
            for the ones a bench has.
 
@@ -28,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_host import config
+from hal.backends import nidaq
 from hal.backends.nidaq import NiDaqParams
 from hal.backends.opencv_camera import OpenCVCamera, OpenCVCameraParams
 from hal.backends.scpi_generator import ScpiGeneratorParams
@@ -216,6 +220,14 @@ def _check_nidaq(rep: DoctorReport, p: NiDaqParams) -> None:
             rep.add(area, "nidaq", FAIL, f"nidaq.{key} = {ch!r}: {dev} has {', '.join(names)}")
         else:
             rep.add(area, "nidaq", OK, f"nidaq.{key} = {ch!r} is there")
+    if any(c.status == FAIL for c in rep.find(area, "nidaq")):
+        return  # the channels must be right before the hardware can be asked
+    pr, e = _try(lambda: nidaq.probe_protections(p))
+    if e is not None:
+        rep.add(area, "protections", FAIL, f"can not ask the AO module: {type(e).__name__}: {e}")
+        return
+    has = pr.ao_idle_zero or pr.watchdog_ms > 0
+    rep.add(area, "protections", OK if has else WARN, "protections: " + pr.text())
 
 
 def _check_serial(rep: DoctorReport, p: SerialAmpParams) -> None:
@@ -229,6 +241,16 @@ def _check_serial(rep: DoctorReport, p: SerialAmpParams) -> None:
     def probe() -> None:  # open and close: the amplifier's outputs are not touched
         serial.Serial(p.port, p.baud, timeout=p.timeout_s).close()
 
+    if p.watchdog_ms:
+        rep.add(area, "protections", OK, f"protections: amplifier watchdog {p.watchdog_ms} ms: yes")
+    else:
+        rep.add(
+            area,
+            "protections",
+            WARN,
+            "protections: none: serial_amp.watchdog_ms = 0, if the PC dies the amplifier "
+            "keeps driving the coils (set a watchdog, e.g. 500 ms)",
+        )
     _, e = _try(probe)
     if e is None:
         rep.add(area, "serial_amp", OK, f"serial_amp.port = {p.port!r} opens at {p.baud} baud")
@@ -252,6 +274,13 @@ def _usbtmc_match(dev: Any) -> bool:
 
 def _check_usbtmc(rep: DoctorReport, p: UsbtmcParams) -> None:
     area = "coil driver"
+    rep.add(
+        area,
+        "protections",
+        WARN,
+        "protections: none: a function generator has no dead-man; if the PC dies its outputs "
+        "stay on until switched off at the instrument",
+    )
     core, e = _import("usb.core")
     if e is None:
         devs, e = _try(lambda: list(core.find(find_all=True, custom_match=_usbtmc_match)))

@@ -204,6 +204,35 @@ def _default_watchdog(chassis: str, timeout_s: float) -> Any:
     return WatchdogTask(chassis, timeout=timeout_s)
 
 
+def probe_protections(
+    p: NiDaqParams,
+    task_factory: Callable[[], Any] | None = None,
+    watchdog_factory: Callable[[str, float], Any] | None = None,
+) -> NiDaqProtections:
+    """Which of AO idle 0 V and the chassis watchdog this hardware has (for `doctor`): an AO
+    task with the three channels and a watchdog task are made, asked, and cleared; nothing
+    is started, no output goes live. Not RT-safe; raises when even the AO task fails."""
+    import nidaqmx
+    import nidaqmx.constants
+
+    task = (task_factory or nidaqmx.Task)()
+    pr = NiDaqProtections()
+    try:
+        for ch in (p.ao_x, p.ao_y, p.ao_z):
+            task.ao_channels.add_ao_voltage_chan(ch, min_val=-p.ao_max_v, max_val=p.ao_max_v)
+        if p.ao_idle_zero:
+            pr.ao_idle_zero, pr.ao_idle_note = set_idle_zero(task, nidaqmx.constants)
+        else:
+            pr.ao_idle_note = "nidaq.ao_idle_zero = false"
+        wdt, pr.watchdog_note = make_watchdog(p, watchdog_factory or _default_watchdog)
+        if wdt is not None:
+            pr.watchdog_ms = p.watchdog_ms
+            wdt.close()
+    finally:
+        task.close()
+    return pr
+
+
 def check_driver() -> str | None:
     """None if nidaqmx imports, else the one-line message saying what to install."""
     try:

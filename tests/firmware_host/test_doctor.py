@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from firmware_host import doctor as doc
-from firmware_host.doctor import FAIL, INFO, MISSING, OK, doctor
+from firmware_host.doctor import FAIL, INFO, MISSING, OK, WARN, doctor
 from sim_hal import VirtualClock
 from tests.hal.backends import fake_vmbpy
 
@@ -228,3 +228,92 @@ def test_cli_exit_codes(tmp_path, capsys, no_vmbpy):
     assert doc.main(["--config", str(tmp_path / "bad.toml")]) == 2
     cfg = _bench(tmp_path, camera="opencv", extra='[camera.opencv]\nsource = "/nope.avi"\n')
     assert doc.main(["--config", str(cfg)]) == 1
+
+
+# ---- protections: what zeroes the coils if the PC dies (issue 11) ---------------------------
+def _protections(rep):
+    return rep.find("coil driver", "protections")
+
+
+def test_a_bench_with_the_amplifier_watchdog_off_is_refused_unless_named(tmp_path, no_vmbpy):
+    from firmware_host import config
+    from firmware_host.bench_config import BenchConfig
+
+    cfg = _bench(tmp_path, "serial_amp", "opencv", "[serial_amp]\nwatchdog_ms = 0\n")
+    with pytest.raises(config.ConfigError, match="serial_amp.allow_no_watchdog = true"):
+        config.load(BenchConfig, cfg)
+    rep = doctor(cfg, clock=VirtualClock(), camera_wait_s=0.0)
+    assert "serial_amp.watchdog_ms = 0 leaves the coils on" in _details(rep, "config")
+    (p,) = _protections(rep)
+    assert p.status == WARN and p.detail.startswith("protections: none: serial_amp.watchdog_ms")
+    named = "[serial_amp]\nwatchdog_ms = 0\nallow_no_watchdog = true\n"
+    cfg = _bench(tmp_path, "serial_amp", "opencv", named)
+    assert config.load(BenchConfig, cfg).serial_amp.allow_no_watchdog
+    (p,) = _protections(doctor(cfg, clock=VirtualClock(), camera_wait_s=0.0))
+    assert p.status == WARN  # accepted, still warned
+
+
+def test_the_simulated_bench_may_run_without_an_amplifier_watchdog(tmp_path):
+    from firmware_host import config
+    from firmware_host.bench_config import BenchConfig
+
+    p = tmp_path / "sim.toml"
+    p.write_text('[coil_driver]\nbackend = "serial_amp"\n[serial_amp]\nwatchdog_ms = 0\n')
+    assert config.load(BenchConfig, p).serial_amp.watchdog_ms == 0
+
+
+def test_serial_amp_watchdog_is_reported_as_its_protection(tmp_path, no_vmbpy):
+    rep = doctor(_bench(tmp_path, "serial_amp", "opencv"), clock=VirtualClock(), camera_wait_s=0)
+    (p,) = _protections(rep)
+    assert (p.status, p.detail) == (OK, "protections: amplifier watchdog 500 ms: yes")
+
+
+def test_the_generator_is_said_to_have_no_dead_man(tmp_path, fake_usb, no_vmbpy):
+    rep = doctor(_bench(tmp_path, "generator", "opencv"), clock=VirtualClock(), camera_wait_s=0)
+    (p,) = _protections(rep)
+    assert p.status == WARN and "has no dead-man; if the PC dies its outputs stay on" in p.detail
+
+
+def _real_nidaqmx_seeing(monkeypatch, chans):
+    """nidaqmx's real layer over the mocked interpreter; the system sees one AO module."""
+    import nidaqmx.system
+
+    ver = types.SimpleNamespace(major_version=2025, minor_version=1)
+    dev = types.SimpleNamespace(
+        name="cDAQ1Mod1",
+        product_type="NI 9263",
+        ao_physical_chans=types.SimpleNamespace(channel_names=chans),
+        ai_physical_chans=types.SimpleNamespace(channel_names=[]),
+    )
+    local = types.SimpleNamespace(driver_version=ver, devices=[dev])
+    monkeypatch.setattr(nidaqmx.system.System, "local", staticmethod(lambda: local))
+
+
+def test_nidaq_protections_are_asked_of_the_hardware(tmp_path, monkeypatch, no_vmbpy):
+    from tests.hal.backends.mock_interpreter import mocked_daqmx
+
+    _real_nidaqmx_seeing(monkeypatch, [f"cDAQ1Mod1/ao{k}" for k in range(4)])
+    with mocked_daqmx() as daq:
+        rep = doctor(_bench(tmp_path, camera="opencv"), clock=VirtualClock(), camera_wait_s=0)
+        daq.interp.start_task.assert_not_called()  # nothing was made live
+        daq.interp.control_watchdog_task.assert_not_called()
+    (p,) = _protections(rep)
+    assert (p.status, p.detail) == (
+        OK,
+        "protections: AO idle 0 V: yes; chassis watchdog 100 ms: yes",
+    )
+
+
+def test_nidaq_without_either_protection_says_so_plainly(tmp_path, monkeypatch, no_vmbpy):
+    from nidaqmx.errors import DaqError
+
+    from tests.hal.backends.mock_interpreter import mocked_daqmx
+
+    _real_nidaqmx_seeing(monkeypatch, [f"cDAQ1Mod1/ao{k}" for k in range(4)])
+    with mocked_daqmx() as daq:
+        daq.interp.set_chan_attribute_int32.side_effect = DaqError("not supported", -200452)
+        daq.interp.create_watchdog_timer_task_ex.side_effect = DaqError("no watchdog", -200220)
+        rep = doctor(_bench(tmp_path, camera="opencv"), clock=VirtualClock(), camera_wait_s=0)
+    (p,) = _protections(rep)
+    assert p.status == WARN
+    assert p.detail == "protections: none: if the PC dies the outputs hold their last value"
