@@ -43,6 +43,12 @@ class SimCoilDriver:
         self._active: SinusoidSet = SinusoidSet.zero()
         self._active_phasors: tuple[complex, complex, complex] = _ZERO3
         self._pending: list[tuple[int, SinusoidSet, tuple[complex, complex, complex]]] = []
+        self._stuck = 0  # safe() calls still to fail (fault injection)
+
+    def inject_stuck_zero(self, n: int = 1) -> None:
+        """Fault injection: the next n safe() calls cannot zero the outputs (a DAQ that
+        stopped answering): the coils keep the command they follow, and safe() says so."""
+        self._stuck = n
 
     # -- hal.CoilDriver -------------------------------------------------------------------
 
@@ -103,6 +109,12 @@ class SimCoilDriver:
             self._advance()  # the old command held until now
         except Exception as e:  # safe() must never raise
             note = f"; the world did not advance: {type(e).__name__}: {e}"
+        self.is_armed = False
+        if self._stuck > 0:
+            self._stuck -= 1
+            return ZeroReport(
+                False, f"simulated DAQ did not take the zero: coils follow {self._active.amp_a} A"
+            )
         self._pending.clear()
         self._active = SinusoidSet.zero()
         self._active_phasors = _ZERO3

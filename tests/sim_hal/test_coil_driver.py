@@ -131,3 +131,19 @@ def test_the_sense_reads_the_coils_actual_current_on_the_bench_and_none_without_
     for r, m, c in zip(rising, settled, cmd.amp_a, strict=True):
         assert r < m  # the current rose over the 200 ms
         assert m == pytest.approx(c, rel=0.01)  # and follows the command once settled
+
+
+def test_an_injected_stuck_zero_keeps_the_coils_on_and_is_reported_unconfirmed():
+    b = make_bench()
+    cmd = COIL_CAL.currents_for(FieldCommand(60.0, 11.0, 0.6))
+    b.coils.write(cmd, 0)
+    b.clock.advance(200_000_000)
+    b.coils.inject_stuck_zero(1)
+    rep = b.coils.safe()
+    assert not rep.confirmed and "did not take the zero" in rep.how
+    b.clock.advance(20_000_000)
+    assert min(b.truth().i_amp) > 0.0  # honest: the coils really are still on
+    assert not b.coils.is_armed
+    assert b.coils.safe().confirmed  # the retry zeroes them
+    b.clock.advance(20_000_000)
+    assert max(b.truth().i_amp) < 1e-6
