@@ -39,6 +39,7 @@ _DEG = 180.0 / math.pi
 MAX_LINE = 80  # the protocol's longest line, either way, without its terminator
 _MAX_SKIPPED = 16  # stale or garbage lines skipped per attempt (the timeout bounds it too)
 _CLIP = 80  # characters of a bad line quoted in an error message
+_SLICE_S = 0.005  # longest single wait of the port inside one read_line
 
 
 class SerialAmpUnavailable(ImportError):
@@ -113,8 +114,10 @@ class PySerialLines:
     """LineTransport on a pyserial port (imported here, when the port is opened).
 
     Reads whatever is waiting in one call and splits lines itself (pyserial's read_until
-    reads byte by byte: 0.9 s for a 200 kB line); a line longer than MAX_LINE is discarded
-    up to its terminator and raises GarbledLine; the port failing raises AmplifierDisconnected.
+    reads byte by byte: about a second for a 200 kB line); a line longer than MAX_LINE is
+    discarded up to its terminator and raises GarbledLine; the port failing raises
+    AmplifierDisconnected. The port waits in slices of _SLICE_S, so its timeout (a termios
+    call in pyserial) is set only for the last slice of a read.
     """
 
     def __init__(self, port: str, baud: int) -> None:
@@ -125,7 +128,7 @@ class PySerialLines:
         self._serial = serial
         self.port = port
         try:
-            self._ser = serial.Serial(port, baudrate=baud, timeout=0.05, write_timeout=1.0)
+            self._ser = serial.Serial(port, baudrate=baud, timeout=_SLICE_S, write_timeout=1.0)
             self._ser.reset_input_buffer()
         except (serial.SerialException, OSError) as e:
             raise AmplifierDisconnected(f"cannot open serial port {port}: {e}") from e
@@ -161,7 +164,9 @@ class PySerialLines:
             if left <= 0:
                 return None  # a cut line stays in the buffer for the next read
             try:
-                self._ser.timeout = left
+                wait_s = min(left, _SLICE_S)
+                if self._ser.timeout != wait_s:
+                    self._ser.timeout = wait_s
                 chunk = self._ser.read(max(1, self._ser.in_waiting))
             except (self._serial.SerialException, OSError) as e:
                 raise self._gone(e) from e
@@ -298,7 +303,8 @@ class SerialAmpDriver:
         try:
             return int(parts[0], 16), float(parts[1]), parts[2] == "1"
         except (IndexError, ValueError):
-            raise AmplifierError(f"STAT? reply {' '.join(parts)!r} not 'flags temp out'") from None
+            bad = clip(" ".join(parts))
+            raise AmplifierError(f"STAT? reply {bad!r} not 'flags temp out'") from None
 
     def _raise_fault(self, flags: int, temp_c: float | None = None) -> None:
         self.last_flags = flags
