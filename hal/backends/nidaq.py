@@ -639,8 +639,15 @@ class NiDaqCoilDriver:
             self.clock.sleep_until(min(deadline_ns, now_ns + max(wait_ns, 100_000)))
 
     def close(self) -> None:
-        """safe(), then release the tasks. Never raises."""
+        """safe(), then release the tasks. Never raises. When the zero was not confirmed the
+        chassis watchdog is still running: clearing it would cancel its expiry to 0 V, so
+        close() first waits (on the clock) until it has expired."""
         self.safe()
+        if self._wdt_running:
+            try:
+                self.clock.sleep_until(self._pet_ns + round(self.params.watchdog_ms * 1e6) + 10**7)
+            except Exception as e:
+                self.stats.last_safe_error = f"watchdog wait: {type(e).__name__}: {e}"
         for task in (self._task, self._ai_task, self._wdt):
             if task is not None:
                 try:

@@ -146,6 +146,7 @@ class FakeWatchdog:
         self.running = False
 
     def close(self):
+        self.expired_at_close = self.expired
         self.running, self.closed = False, True
 
 

@@ -51,8 +51,9 @@ def test_a_failed_static_zero_is_reported_unconfirmed_and_the_watchdog_left_to_e
     assert not rep.confirmed
     assert "static 0 V write failed" in rep.how and "expire to 0 V within 100 ms" in rep.how
     assert fac.wdt.running  # not stopped: unpetted, it sets the AO to 0 V by itself
-    clock.advance(100_000_000)
-    assert fac.wdt.expired
+    wdt = fac.wdt
+    drv.close()  # clearing the watchdog would cancel that: close waits for the expiry first
+    assert wdt.closed and wdt.expired_at_close
 
 
 def test_open_asks_for_ao_idle_zero_volts_and_the_chassis_watchdog_at_zero_volts():
