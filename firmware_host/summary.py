@@ -1,4 +1,4 @@
-"""The figures of a run (summary.json), computed from the tick and timing tables.
+"""The figures of a run (summary.json), computed as the run goes.
 
 Definitions (README "Figures"):
 - rmsd_mm: RMS over the run's ticks of the distance from the *true* swimmer position to the
@@ -12,54 +12,323 @@ Definitions (README "Figures"):
   frame (at its capture time, the body's side-to-side wobble included).
 - coil_sense: the coils' sensed current amplitude against the command they carry, per axis
   (null when the coil driver senses no current).
+
+How: a RunAccumulator receives every chunk of tick records as the log writes it
+(RunLog.add_reader), keeps sums, counts, maxima and the open turn phase, never the rows:
+its memory does not grow with the run. Percentiles need order statistics, which no bounded
+stream can give exactly; they are read back after the run from the tick log in bounded
+chunks (firmware_host.quantiles, exact: numpy's numbers to the last bit). If the log lost
+rows (a write failure in a long run) the percentiles are null and `percentiles` says why;
+every other figure still comes from the stream.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
-from firmware_host.loop import LoopResult
-from firmware_host.runlog import PHASE_NAMES, STATE_NAMES
-from firmware_host.ticklog import STAGES
+from firmware_host.quantiles import lerp, order_statistics, ranks_for
+from firmware_host.ticklog import (
+    IDX,
+    N_FIELDS,
+    PHASE_NAMES,
+    READ_CHUNK_ROWS,
+    STAGES,
+    STATE_NAMES,
+    TICK_COLUMNS,
+    TIMING_COLUMNS,
+)
 
 _RUNNING = STATE_NAMES.index("RUNNING")  # the ticks that drove the coils
 _FOLLOW = PHASE_NAMES.index("follow")
 _TURN = PHASE_NAMES.index("turn")
-
-
-def _stats(a: np.ndarray, *, p999: bool = False) -> dict[str, float]:
-    a = a[np.isfinite(a)]
-    keys = ("p50", "p99", "p99.9", "max") if p999 else ("p50", "p99", "max")
-    if a.size == 0:
-        return dict.fromkeys(keys, math.nan)
-    q = {"p50": 50.0, "p99": 99.0, "p99.9": 99.9}
-    out = {k: round(float(np.percentile(a, q[k])), 4) for k in keys if k in q}
-    out["max"] = round(float(a.max()), 4)
-    return out
-
-
-def _rms(a: np.ndarray) -> float:
-    a = a[np.isfinite(a)]
-    return float(np.sqrt(np.mean(a**2))) if a.size else math.nan
+_AXES = ("x", "y", "z")
+_SUB = 512  # points per vectorised distance block (512 x segments floats)
+# series whose percentiles the summary reports: name -> (record field, percentiles)
+_TIMED = {f"{s}_ms": (f"{s}_us", (50.0, 99.0)) for s in STAGES}
+_TIMED |= {
+    "start_late_ms": ("start_late_us", (50.0, 99.0, 99.9)),
+    "latency_ms": ("latency_us", (50.0, 99.0, 99.9)),
+}
 
 
 def _wrap_deg(a: np.ndarray) -> np.ndarray:
     return (a + 180.0) % 360.0 - 180.0
 
 
-def _turn_phases(phase: np.ndarray, dt_s: float) -> list[tuple[int, int]]:
-    spans, start = [], None
-    for i, p in enumerate(phase):
-        if p == _TURN and start is None:
-            start = i
-        elif p != _TURN and start is not None:
-            spans.append((start, i))
-            start = None
-    if start is not None:
-        spans.append((start, len(phase)))
-    return spans
+def path_distances(path, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
+    """path.distance_to for every point, vectorised (the same arithmetic: servo.paths
+    _closest_span over the whole path), in blocks of _SUB points (bounded memory)."""
+    p = np.asarray(path.points_mm, dtype=np.float64)
+    ends = np.vstack([p, p[:1]]) if path.closed else p
+    d = np.diff(ends, axis=0)
+    seg = np.hypot(d[:, 0], d[:, 1])
+    ux, uy = d[:, 0] / seg, d[:, 1] / seg
+    ax, ay = ends[:-1, 0], ends[:-1, 1]
+    s0 = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
+    big_l = float((s0 + seg)[-1])
+    t_lo = np.maximum(0.0 - s0, 0.0)
+    t_hi = np.minimum(big_l - s0, seg)
+    out = np.empty(len(x_mm))
+    for i in range(0, len(x_mm), _SUB):
+        x = x_mm[i : i + _SUB, None]
+        y = y_mm[i : i + _SUB, None]
+        t = np.minimum(np.maximum((x - ax) * ux + (y - ay) * uy, t_lo), t_hi)
+        dx = x - (ax + t * ux)
+        dy = y - (ay + t * uy)
+        out[i : i + _SUB] = np.sqrt((dx * dx + dy * dy).min(axis=1))
+    return out
+
+
+class _Sum:
+    """Count, sum of squares (compensated: the run may be 10^7 ticks) and max of finite
+    values."""
+
+    __slots__ = ("c", "n", "s", "mx")
+
+    def __init__(self) -> None:
+        self.n, self.s, self.c, self.mx = 0, 0.0, 0.0, -math.inf
+
+    def add(self, a: np.ndarray) -> None:
+        a = a[np.isfinite(a)]
+        if not a.size:
+            return
+        self.n += a.size
+        y = float(np.sum(a * a)) - self.c  # Kahan: the chunks' sums, not their rounding
+        t = self.s + y
+        self.c = (t - self.s) - y
+        self.s = t
+        self.mx = max(self.mx, float(a.max()))
+
+    def rms(self) -> float:
+        return math.sqrt(self.s / self.n) if self.n else math.nan
+
+    def max(self) -> float:
+        return self.mx if self.n else math.nan
+
+
+class _Series:
+    """Count, min and max of one series of finite values (its percentiles come later)."""
+
+    __slots__ = ("hi", "lo", "n")
+
+    def __init__(self) -> None:
+        self.n, self.lo, self.hi = 0, math.inf, -math.inf
+
+    def add(self, v: np.ndarray) -> None:
+        if v.size:
+            self.n += v.size
+            self.lo = min(self.lo, float(v.min()))
+            self.hi = max(self.hi, float(v.max()))
+
+
+def _series(rows: np.ndarray, prev: np.ndarray | None) -> dict[str, np.ndarray]:
+    """The finite values of every percentile series in a chunk of records; `prev` is the
+    record before the chunk (coil sense pairs a tick with the one before it)."""
+    out = {}
+    for name, (field, _) in _TIMED.items():
+        v = rows[:, IDX[field]] / 1e3
+        out[name] = v[np.isfinite(v)]
+    ext = rows if prev is None else np.vstack([prev, rows])
+    running = ext[:, IDX["state"]] == _RUNNING
+    for ax in _AXES:
+        c = ext[:-1, IDX[f"i_{ax}_amp"]]
+        m = ext[1:, IDX[f"sense_{ax}_amp"]]
+        ok = running[:-1] & running[1:] & np.isfinite(c) & np.isfinite(m) & (c >= 0.1)
+        out[f"sense_ratio_{ax}"] = m[ok] / c[ok]
+        out[f"sense_error_{ax}"] = np.abs(m[ok] - c[ok])
+    return out
+
+
+def _series_chunks(chunks: Iterator[np.ndarray]) -> Iterator[dict[str, np.ndarray]]:
+    prev = None
+    for rows in chunks:
+        if len(rows):
+            yield _series(rows, prev)
+            prev = rows[-1].copy()
+
+
+class RunAccumulator:
+    """The summary's state, fed with every chunk of records in order (a RunLog reader).
+
+    Memory: a few hundred floats, whatever the run's length. Not RT-safe: called from the
+    log's spill, between ticks (a 32-row chunk: ~0.1 ms)."""
+
+    def __init__(self, path) -> None:
+        self.path = path
+        self.n = 0
+        self.truth_seen = False
+        # the estimate stands in for the truth until (unless) the truth is seen
+        self.disp = {"true": _Sum(), "est": _Sum()}
+        self.herr = {"true": _Sum(), "est": _Sum()}
+        self.follow_any = False
+        self.track = _Sum()
+        self.lost = 0.0
+        self.turns = 0
+        self.turn_ticks = 0
+        self._in_turn = False
+        self._span = {"true": -math.inf, "est": -math.inf}  # the open turn's max |error|
+        self._turn_max: dict[str, float | None] = {"true": None, "est": None}
+        self.series = {name: _Series() for name in _series(np.full((1, N_FIELDS), np.nan), None)}
+        self.sense_seen = dict.fromkeys(_AXES, False)
+        self._prev: np.ndarray | None = None
+
+    def __call__(self, rows: np.ndarray) -> None:
+        if not len(rows):
+            return
+        col = {name: rows[:, i] for name, i in IDX.items()}
+        self.n += len(rows)
+        if np.isfinite(col["true_x_mm"]).any():
+            self.truth_seen = True
+        running = col["state"] == _RUNNING
+        phase = col["phase"]
+        follow = running & (phase == _FOLLOW)
+        self.follow_any |= bool(follow.any())
+        herr = {}
+        for src in ("true", "est") if not self.truth_seen else ("true",):
+            x, y = col[f"{src}_x_mm"], col[f"{src}_y_mm"]
+            ok = running & np.isfinite(x)
+            if ok.any():
+                self.disp[src].add(path_distances(self.path, x[ok], y[ok]))
+            herr[src] = np.abs(_wrap_deg(col["ref_heading_deg"] - col[f"{src}_heading_deg"]))
+            self.herr[src].add(herr[src][follow])
+        self._add_turns(phase == _TURN, herr)
+        fx, fy = col["frame_true_x_mm"], col["frame_true_y_mm"]
+        m = np.isfinite(fx) & np.isfinite(col["meas_x_mm"])
+        self.track.add(np.hypot(col["meas_x_mm"][m] - fx[m], col["meas_y_mm"][m] - fy[m]))
+        self.lost += float(np.nansum(col["lost"]))
+        for ax in _AXES:
+            self.sense_seen[ax] |= bool(np.isfinite(col[f"sense_{ax}_amp"]).any())
+        for name, v in _series(rows, self._prev).items():
+            self.series[name].add(v)
+        self._prev = rows[-1].copy()
+
+    def series_only(self, rows: np.ndarray) -> None:
+        """Only the percentile series and the sense flags (no path needed)."""
+        if not len(rows):
+            return
+        self.n += len(rows)
+        for ax in _AXES:
+            self.sense_seen[ax] |= bool(np.isfinite(rows[:, IDX[f"sense_{ax}_amp"]]).any())
+        for name, v in _series(rows, self._prev).items():
+            self.series[name].add(v)
+        self._prev = rows[-1].copy()
+
+    def _add_turns(self, turn: np.ndarray, herr: dict[str, np.ndarray]) -> None:
+        """Turn phases (runs of phase "turn"), carried across chunks: count, ticks, and the
+        largest |heading error| of each (NaN if the phase has one, as np.max gives)."""
+        flips = np.flatnonzero(turn != np.concatenate([[self._in_turn], turn[:-1]]))
+        pos = 0
+        for i in [*flips.tolist(), len(turn)]:
+            if self._in_turn and i > pos:
+                self.turn_ticks += i - pos
+                for src, e in herr.items():
+                    self._span[src] = float(np.maximum(self._span[src], np.max(e[pos:i])))
+            if i == len(turn):
+                break
+            if self._in_turn:
+                self._close_turn()
+            else:
+                self._span = dict.fromkeys(self._span, -math.inf)
+            self._in_turn = not self._in_turn
+            pos = i
+
+    def _close_turn(self) -> None:
+        self.turns += 1
+        for src, m in self._span.items():
+            best = self._turn_max[src]
+            if best is None or m > best:  # Python's max() over the phases, NaN included
+                self._turn_max[src] = m
+
+    def finish(self) -> None:
+        """The end of the run: a turn phase still open counts (called once, by summary)."""
+        if self._in_turn:
+            self._close_turn()
+            self._in_turn = False
+
+    # ---- the percentiles, read back ------------------------------------------------------------
+    def percentiles(
+        self, chunks: Callable[[], Iterator[np.ndarray]]
+    ) -> dict[str, dict[str, float]] | None:
+        """Exact percentiles of every series, from the records read back in chunks (None if
+        they cannot be read back)."""
+        wanted, plan = {}, {}
+        for name, s in self.series.items():
+            pcts = _TIMED[name][1] if name in _TIMED else (50.0, 99.0)
+            plan[name] = {p: ranks_for(s.n, p) for p in pcts} if s.n else {}
+            wanted[name] = (
+                s.n,
+                s.lo,
+                s.hi,
+                {r for lo, hi, _ in plan[name].values() for r in (lo, hi)},
+            )
+        try:
+            got = order_statistics(lambda: _series_chunks(chunks()), wanted)
+        except LookupError:
+            return None
+        out = {}
+        for name, by_p in plan.items():
+            res = {}
+            for p, (lo, hi, g) in by_p.items():
+                a, b = got[name, lo], got[name, hi]
+                # np.median is the mean of the two middle values, not the lerp
+                res[p] = (a + b) / 2 if name.startswith("sense_ratio") else lerp(a, b, g)
+            out[name] = res
+        return out
+
+
+def _table_chunks(t, tm) -> Iterator[np.ndarray]:
+    """Records rebuilt from the tick and timing tables in bounded chunks (any table with
+    .n, .columns, .col(): a TickLog's views, a TickTable, the tools' own)."""
+    chunks = getattr(t, "chunks", None)
+    if chunks is not None and getattr(tm, "chunks", None) is not None:
+        yield from chunks()
+        return
+    for i0 in range(0, t.n, READ_CHUNK_ROWS):
+        i1 = min(t.n, i0 + READ_CHUNK_ROWS)
+        rows = np.full((i1 - i0, N_FIELDS), np.nan)
+        for table, names in ((t, TICK_COLUMNS), (tm, TIMING_COLUMNS)):
+            if table is None:
+                continue
+            for c in names:
+                if c in table.columns:
+                    rows[:, IDX[c]] = table.col(c)[i0:i1]
+        yield rows
+
+
+def _stats(name: str, pct: dict | None, s: _Series, *, p999: bool = False) -> dict[str, float]:
+    keys = ("p50", "p99", "p99.9", "max") if p999 else ("p50", "p99", "max")
+    if s.n == 0:
+        return dict.fromkeys(keys, math.nan)
+    label = {"p50": 50.0, "p99": 99.0, "p99.9": 99.9}
+    out = {
+        k: round(float(pct[name][label[k]]), 4) if pct is not None else math.nan
+        for k in keys
+        if k in label
+    }
+    out["max"] = round(s.hi, 4)
+    return out
+
+
+def _coil_sense(acc: RunAccumulator, pct: dict | None) -> dict | None:
+    if not all(acc.sense_seen.values()):
+        return None
+    out = {}
+    for ax in _AXES:
+        s = acc.series[f"sense_ratio_{ax}"]
+        if s.n == 0:
+            out[ax] = {"pairs": 0}
+            continue
+        ratio = pct[f"sense_ratio_{ax}"][50.0] if pct is not None else math.nan
+        err = pct[f"sense_error_{ax}"][99.0] if pct is not None else math.nan
+        out[ax] = {
+            "pairs": s.n,
+            "ratio_p50": round(float(ratio), 4),
+            "error_p99_a": round(float(err), 4),
+        }
+    return out
 
 
 def coil_sense(t) -> dict | None:
@@ -69,50 +338,41 @@ def coil_sense(t) -> dict | None:
     k - 1 (written a period earlier); pairs are taken while both ticks drove the coils and
     that command was at least 0.1 A. ratio_p50: median sensed / commanded; error_p99_a: p99
     of |sensed - commanded|."""
-    out = {}
-    running = t.col("state") == _RUNNING
-    for ax in ("x", "y", "z"):
-        sense = t.col(f"sense_{ax}_amp")
-        if not np.isfinite(sense).any():
-            return None
-        cmd = t.col(f"i_{ax}_amp")
-        c, m = cmd[:-1], sense[1:]
-        ok = running[:-1] & running[1:] & np.isfinite(c) & np.isfinite(m) & (c >= 0.1)
-        if not ok.any():
-            out[ax] = {"pairs": 0}
-            continue
-        out[ax] = {
-            "pairs": int(ok.sum()),
-            "ratio_p50": round(float(np.median(m[ok] / c[ok])), 4),
-            "error_p99_a": round(float(np.percentile(np.abs(m[ok] - c[ok]), 99.0)), 4),
-        }
-    return out
+    acc = RunAccumulator(path=None)
+    for rows in _table_chunks(t, None):
+        acc.series_only(rows)
+    return _coil_sense(acc, acc.percentiles(lambda: _table_chunks(t, None)))
 
 
-def compute(result: LoopResult, path, *, seed: int, rate_hz: float, ideal_time_s: float) -> dict:
+def compute(
+    result,
+    path,
+    *,
+    seed: int,
+    rate_hz: float,
+    ideal_time_s: float,
+    acc: RunAccumulator | None = None,
+) -> dict:
+    """summary.json's figures of a finished run (a firmware_host.loop.LoopResult).
+
+    acc: the accumulator the run's log fed (RunLog.add_reader); without it, or if it did not
+    see every tick, the tables are read once in chunks to feed a new one."""
     t, tm = result.ticks, result.timing
+    source = lambda: _table_chunks(t, tm)  # noqa: E731
+    if acc is None or acc.n != t.n:
+        acc = RunAccumulator(path)
+        for rows in source():
+            acc(rows)
+    acc.finish()
+    pct = acc.percentiles(source)
     dt_s = 1.0 / rate_hz
-    have_truth = np.isfinite(t.col("true_x_mm")).any()
-    x = t.col("true_x_mm") if have_truth else t.col("est_x_mm")
-    y = t.col("true_y_mm") if have_truth else t.col("est_y_mm")
-    hd = t.col("true_heading_deg") if have_truth else t.col("est_heading_deg")
-    running = t.col("state") == _RUNNING
-    ok = running & np.isfinite(x)
-    disp = np.array([path.distance_to(xi, yi) for xi, yi in zip(x[ok], y[ok], strict=True)])
-    herr = _wrap_deg(t.col("ref_heading_deg") - hd)
-    phase = t.col("phase")
-    follow = running & (phase == _FOLLOW)
-
-    # Tracker against where the body truly is in each frame (capture time, wobble included).
-    fx, fy = t.col("frame_true_x_mm"), t.col("frame_true_y_mm")
-    m = np.isfinite(fx) & np.isfinite(t.col("meas_x_mm"))
-    track_err = np.hypot(t.col("meas_x_mm")[m] - fx[m], t.col("meas_y_mm")[m] - fy[m])
-
-    turns = _turn_phases(phase, dt_s)
-    turn_err = [np.abs(herr[a:b]) for a, b in turns]
+    src = "true" if acc.truth_seen else "est"
+    disp, herr = acc.disp[src], acc.herr[src]
     n_ticks = t.n
     sim_time_s = n_ticks * dt_s
     ideal_s = ideal_time_s  # the path at the model's nominal speed
+    turn_max = acc._turn_max[src]
+    ser = acc.series
     summary = {
         "path": path.name,
         "seed": seed,
@@ -123,21 +383,18 @@ def compute(result: LoopResult, path, *, seed: int, rate_hz: float, ideal_time_s
         "time_ratio": round(sim_time_s / ideal_s, 4) if result.completed else None,
         "final_state": result.state.value,
         "safe_reason": result.reason,
-        "rmsd_mm": round(_rms(disp), 4),
-        "displacement_max_mm": round(float(disp.max()), 4) if disp.size else math.nan,
-        "heading_rms_deg": round(_rms(herr[follow]), 4),
-        "heading_max_abs_deg": round(float(np.nanmax(np.abs(herr[follow]))), 4)
-        if follow.any()
-        else math.nan,
+        "rmsd_mm": round(disp.rms(), 4),
+        "displacement_max_mm": round(disp.max(), 4),
+        "heading_rms_deg": round(herr.rms(), 4),
+        # np.nanmax over the follow ticks: NaN when none is finite
+        "heading_max_abs_deg": round(herr.max(), 4) if acc.follow_any else math.nan,
         "turn": {
-            "phases": len(turns),
-            "duration_s": round(sum(b - a for a, b in turns) * dt_s, 3),
-            "heading_max_abs_deg": round(float(max(e.max() for e in turn_err)), 3)
-            if turn_err
-            else 0.0,
+            "phases": acc.turns,
+            "duration_s": round(acc.turn_ticks * dt_s, 3),
+            "heading_max_abs_deg": round(float(turn_max), 3) if acc.turns else 0.0,
         },
-        "track_center_rms_mm": round(_rms(track_err), 4),
-        "track_lost_frames": int(np.nansum(t.col("lost"))),
+        "track_center_rms_mm": round(acc.track.rms(), 4),
+        "track_lost_frames": int(acc.lost),
         "deadline_misses": int(result.deadline_misses),
         "periods": int(result.periods),
         "miss_rate_pct": round(100.0 * result.deadline_misses / result.periods, 4)
@@ -149,11 +406,14 @@ def compute(result: LoopResult, path, *, seed: int, rate_hz: float, ideal_time_s
         "over_budget": result.over_budget,
         "realtime": result.realtime,
         "signal": result.signal,
-        "truth": "simulator" if have_truth else "estimate",
-        "stage_ms": {s: _stats(tm.col(f"{s}_us") / 1e3) for s in STAGES},
-        "start_late_ms": _stats(tm.col("start_late_us") / 1e3, p999=True),
-        "latency_ms": _stats(tm.col("latency_us") / 1e3, p999=True),
-        "coil_sense": coil_sense(t),
+        "truth": "simulator" if acc.truth_seen else "estimate",
+        "stage_ms": {s: _stats(f"{s}_ms", pct, ser[f"{s}_ms"]) for s in STAGES},
+        "start_late_ms": _stats("start_late_ms", pct, ser["start_late_ms"], p999=True),
+        "latency_ms": _stats("latency_ms", pct, ser["latency_ms"], p999=True),
+        "coil_sense": _coil_sense(acc, pct),
+        "percentiles": "exact"
+        if pct is not None
+        else "null: the tick log lost rows (a write failure), so they cannot be read back",
     }
     return summary
 

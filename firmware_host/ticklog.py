@@ -63,6 +63,15 @@ IDX: dict[str, int] = {name: i for i, name in enumerate(RECORD_FIELDS)}
 N_FIELDS = len(RECORD_FIELDS)
 
 
+# The ring: 4096 records of 50 float64 = 1.6 MB whatever the run's duration (20 s at 200 Hz).
+RING_ROWS = 4096
+# When the ring is full because spill() has had no slack to run (4096 ticks without one: the
+# loop is overrunning every deadline), new_record() writes the oldest RING_ROWS // 8 rows
+# itself, in the tick: memory stays bounded and the tick pays ~ms once per 512 ticks.
+FORCED_SPILL_ROWS = RING_ROWS // 8
+READ_CHUNK_ROWS = 16384  # rows per chunk when the log is read back (6.5 MB)
+
+
 class TableView:
     """One file's columns (ticks.csv or timing.csv) of a TickLog, read after or during the run:
     `.columns`, `.n` and `.col(name)` as the summary, the plots and the tools read them."""
@@ -77,58 +86,158 @@ class TableView:
         return self._log.n
 
     def col(self, name: str) -> np.ndarray:
+        if name not in self.index:
+            raise KeyError(name)
         return self._log.col(name)
 
 
 class TickLog:
     """The run's tick records: the tick fills one row per tick (new_record), the loop writes
-    whole rows to ticks.csv / timing.csv between ticks (spill) and at the end (close).
+    whole rows to the run folder between ticks (spill) and at the end (close).
 
-    Storage today: one float64 array of rows, grown by doubling (issue 11 bounds it). A row is
-    written to disk only once the next one exists (the loop may still amend the newest row:
-    its slack and housekeeping come after the tick)."""
+    Storage: a preallocated ring of RING_ROWS records; memory does not grow with the run.
+    spill() hands finished rows to the RunLog (ticks.csv, timing.csv, records.npy and the
+    summary's accumulators). A row is written only once the next one exists (the loop may
+    still amend the newest row: its slack and housekeeping come after the tick). Rows not yet
+    written are lost on SIGKILL: at most the ring's pending rows, which the loop keeps below
+    timing.log_chunk_rows + 1 whenever it has slack (README "Safety").
 
-    def __init__(self, run_log, rows_hint: int = 1024) -> None:
+    After the run, col(name) is a view of the ring while the run fits in it, else a column
+    of records.npy through a read-only memmap (paged in by the OS, not loaded)."""
+
+    def __init__(self, run_log, rows_hint: int = 1024, *, ring_rows: int = RING_ROWS) -> None:
+        # rows_hint: kept for the interface; the ring is RING_ROWS whatever the run's length
+        del rows_hint
         self._run_log = run_log  # firmware_host.runlog.RunLog: owns the files
-        self.data = np.full((max(2, rows_hint), N_FIELDS), np.nan)
+        self._ring = np.full((max(16, ring_rows), N_FIELDS), np.nan)
+        self._r = len(self._ring)
         self.n = 0
-        self._written = 0
+        self._written = 0  # rows handed to the RunLog (on disk unless its write_error is set)
+        self._error: Exception | None = None  # a LogWriteError from a forced spill, to raise
+        self._closed = False
+        self._mm = None
+        self.forced_spills = 0  # spills new_record had to do itself (no slack for a ring)
         self.ticks = TableView(self, TICK_COLUMNS)
         self.timing = TableView(self, TIMING_COLUMNS)
 
+    # ---- the hot path ------------------------------------------------------------------------
     def new_record(self) -> np.ndarray:
-        """The next record (all NaN), a row view to fill in place. RT-safe (grows rarely)."""
-        if self.n >= len(self.data):
-            self.data = np.concatenate([self.data, np.full_like(self.data, np.nan)])
-        row = self.data[self.n]
+        """The next record (all NaN), a row view to fill in place.
+
+        RT-safe: no allocation; if the ring is full (no slack for RING_ROWS ticks), writes
+        FORCED_SPILL_ROWS rows first (never raises: a write failure is raised by spill())."""
+        if self.n - self._written >= self._r:
+            self.forced_spills += 1
+            try:
+                self._write_to(self._written + min(FORCED_SPILL_ROWS, self._r - 1))
+            except Exception as e:  # LogWriteError: the tick must go on; spill() raises it
+                self._error = self._error or e
+        row = self._ring[self.n % self._r]
+        row.fill(np.nan)
         self.n += 1
         return row
 
     def last(self) -> np.ndarray:
-        return self.data[self.n - 1]
+        return self._ring[(self.n - 1) % self._r]
 
-    def col(self, name: str) -> np.ndarray:
-        return self.data[: self.n, IDX[name]]
-
+    # ---- between ticks and at the end -------------------------------------------------------
     def pending(self) -> int:
         """Finished rows not yet on disk (the newest row is not finished)."""
         return max(0, self.n - 1 - self._written)
 
     def spill(self, max_rows: int) -> None:
-        """Write up to max_rows finished rows to ticks.csv and timing.csv. Between ticks only."""
-        end = min(self.n - 1, self._written + max_rows)
-        self._write_to(end)
+        """Write up to max_rows finished rows (whole rows). Between ticks only: not RT-safe.
+
+        Raises LogWriteError once if the disk refused rows (the run may go on; the rows still
+        reach the summary's accumulators)."""
+        self._write_to(min(self.n - 1, self._written + max_rows))
+        if self._error is not None:
+            e, self._error = self._error, None
+            raise e
 
     def close(self) -> None:
-        """Write every row (headers too, if none was written yet)."""
-        self._write_to(self.n)
+        """Write every row (headers too, if none was written yet). Never raises: a write
+        failure is in the RunLog's write_error."""
+        try:
+            self._write_to(self.n, headers=True)
+        except Exception as e:  # LogWriteError: kept by the RunLog, teardown goes on
+            self._error = None
+            del e
+        self._closed = True
 
-    def _write_to(self, end: int) -> None:
-        if end < self._written:
+    def _write_to(self, end: int, headers: bool = False) -> None:
+        if end <= self._written:
+            if headers and self._written == 0:
+                self._run_log.write_records(self._ring[:0])
             return
-        rows = self.data[self._written : end]
-        self._run_log.write_rows("ticks.csv", TICK_COLUMNS, rows[:, [IDX[c] for c in TICK_COLUMNS]])
-        self._run_log.write_rows(
-            "timing.csv", TIMING_COLUMNS, rows[:, [IDX[c] for c in TIMING_COLUMNS]]
-        )
-        self._written = end
+        a, b = self._written % self._r, (end - 1) % self._r + 1
+        pieces = [self._ring[a:b]] if a < b else [self._ring[a:], self._ring[:b]]
+        for rows in pieces:
+            self._written += len(rows)  # counted first: a failure must not write them twice
+            self._run_log.write_records(rows)
+
+    # ---- reading back --------------------------------------------------------------------------
+    def _in_ring(self) -> bool:
+        return self.n <= self._r  # row i still in slot i
+
+    def _records(self) -> np.ndarray | None:
+        """records.npy as a (rows x N_FIELDS) read-only memmap, or None if not on disk."""
+        rl = self._run_log
+        k = getattr(rl, "rows_written", 0)
+        if not k:
+            return None
+        if self._mm is None or len(self._mm) < k:
+            try:
+                mm = np.load(rl.records_path(), mmap_mode="r")
+            except (OSError, ValueError):  # not on disk (an injected file), or unreadable
+                return None
+            self._mm = mm.view(np.float64).reshape(len(mm), N_FIELDS)
+        return self._mm[: rl.rows_written]
+
+    def col(self, name: str) -> np.ndarray:
+        """Column `name` of every row so far (read-only after the run).
+
+        A view of the ring while the run fits in it; after close(), a column of records.npy
+        (memmap). Otherwise (during a long run, or after a write failure) a new array of n
+        floats, NaN for rows the disk refused."""
+        j = IDX[name]
+        if self._in_ring():
+            return self._ring[: self.n, j]
+        mm = self._records()
+        if self._closed and mm is not None and len(mm) == self.n:
+            return mm[:, j]
+        out = np.full(self.n, np.nan)
+        on_disk = len(mm) if mm is not None else 0
+        out[:on_disk] = mm[:, j] if mm is not None else out[:0]
+        first = max(on_disk, self.n - self._r)  # rows still in the ring
+        for i0 in range(first, self.n, READ_CHUNK_ROWS):
+            i1 = min(self.n, i0 + READ_CHUNK_ROWS)
+            idx = np.arange(i0, i1) % self._r
+            out[i0:i1] = self._ring[idx, j]
+        return out
+
+    def rows_lost(self) -> int:
+        """Rows that are neither on disk nor in the ring (after a write failure)."""
+        if self._in_ring():
+            return 0
+        mm = self._records()
+        on_disk = len(mm) if mm is not None else 0
+        return max(0, (self.n - self._r) - on_disk)
+
+    def chunks(self, rows: int = READ_CHUNK_ROWS):
+        """Every record in order, in chunks of at most `rows` (copies, bounded memory):
+        from the ring, or records.npy then the ring. Raises LookupError if rows were lost."""
+        if self._in_ring():
+            for i0 in range(0, self.n, rows):
+                yield self._ring[i0 : min(self.n, i0 + rows)].copy()
+            return
+        lost = self.rows_lost()
+        if lost:
+            raise LookupError(f"{lost} rows of the tick log were not written")
+        mm = self._records()
+        on_disk = len(mm) if mm is not None else 0
+        for i0 in range(0, on_disk, rows):
+            yield np.array(mm[i0 : min(on_disk, i0 + rows)])
+        for i0 in range(on_disk, self.n, rows):
+            i1 = min(self.n, i0 + rows)
+            yield self._ring[np.arange(i0, i1) % self._r]
