@@ -1,4 +1,8 @@
-"""Run plots: trajectory.png (paper Fig. 10), errors.png (Fig. 11), timing.png."""
+"""Run plots: trajectory.png (paper Fig. 10), errors.png (Fig. 11), timing.png.
+
+A plot never ends a session: a plot that fails is one line in events.log (and in the list
+write_all returns). A long run is drawn from at most MAX_POINTS ticks (every k-th), read
+from the tick log's columns (a memmap after a long run), so memory does not grow with it."""
 
 from __future__ import annotations
 
@@ -11,13 +15,50 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from firmware_host.loop import LoopResult  # noqa: E402
+from firmware_host.summary import path_distances  # noqa: E402
 from firmware_host.ticklog import STAGES  # noqa: E402
 
+MAX_POINTS = 200_000  # ticks per line or histogram drawn
 
-def write_all(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:
-    t, tm = result.ticks, result.timing
-    ts = np.arange(t.n) / rate_hz
 
+class _Every:
+    """Every k-th row of a table's columns (k so that at most MAX_POINTS remain)."""
+
+    def __init__(self, table) -> None:
+        self._t = table
+        self.step = max(1, -(-table.n // MAX_POINTS))
+        self.n = len(range(0, table.n, self.step))
+
+    def col(self, name: str) -> np.ndarray:
+        return np.asarray(self._t.col(name)[:: self.step], dtype=np.float64)
+
+
+def write_all(result: LoopResult, path, run_dir: Path, rate_hz: float) -> list[str]:
+    """Write the three plots; returns the lines of the ones that failed (also appended to
+    events.log). Never raises."""
+    failed = []
+    for name, draw in (
+        ("trajectory.png", _trajectory),
+        ("errors.png", _errors),
+        ("timing.png", _timing),
+    ):
+        try:
+            draw(result, path, run_dir, rate_hz)
+        except Exception as e:  # a plot is never worth a traceback: one line instead
+            failed.append(f"plot {name} not written: {type(e).__name__}: {str(e)[:200]}")
+        finally:
+            plt.close("all")
+    if failed:
+        try:
+            with open(run_dir / "events.log", "a") as f:
+                f.write("".join(f"plots {line}\n" for line in failed))
+        except OSError:
+            pass
+    return failed
+
+
+def _trajectory(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:
+    t = _Every(result.ticks)
     # Fig. 10: desired path against the tracked one.
     fig, ax = plt.subplots(figsize=(6, 6))
     p = path.points_mm
@@ -35,13 +76,17 @@ def write_all(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:
     fig.savefig(run_dir / "trajectory.png", dpi=110)
     plt.close(fig)
 
+
+def _errors(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:
+    t = _Every(result.ticks)
+    ts = np.arange(0, result.ticks.n, t.step) / rate_hz
     # Fig. 11: displacement error and heading error over time.
     x, y = t.col("true_x_mm"), t.col("true_y_mm")
     if not np.isfinite(x).any():
         x, y = t.col("est_x_mm"), t.col("est_y_mm")
     ok = np.isfinite(x)
     disp = np.full(t.n, np.nan)
-    disp[ok] = [path.distance_to(a, b) for a, b in zip(x[ok], y[ok], strict=True)]
+    disp[ok] = path_distances(path, x[ok], y[ok])
     hd = t.col("true_heading_deg")
     if not np.isfinite(hd).any():
         hd = t.col("est_heading_deg")
@@ -64,6 +109,9 @@ def write_all(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:
     fig.savefig(run_dir / "errors.png", dpi=110)
     plt.close(fig)
 
+
+def _timing(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:
+    tm = _Every(result.timing)
     # Stage latencies (wall clock).
     fig, ax = plt.subplots(figsize=(8, 4))
     for s in STAGES:

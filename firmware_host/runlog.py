@@ -130,14 +130,16 @@ class TickTable:
         return self.data[: self.n, self.index[name]]
 
 
+_NPY_DICT = f"{{'descr': {np.lib.format.dtype_to_descr(RECORD_DTYPE)!r}, 'fortran_order': False, "
+# room for 10^15 rows (never reached), the whole header a multiple of 64 bytes
+_NPY_LEN = -(-(10 + len(_NPY_DICT) + len("'shape': (1000000000000000,), }") + 1) // 64) * 64
+
+
 def _npy_header(rows: int) -> bytes:
     """A .npy v1.0 header for `rows` records, padded to a fixed length so that it can be
     rewritten in place as the file grows (the format allows trailing spaces)."""
-    d = f"{{'descr': {np.lib.format.dtype_to_descr(RECORD_DTYPE)!r}, 'fortran_order': False, "
-    body = (d + f"'shape': ({rows},), }}").encode("latin1")
-    room = len(d) + len("'shape': (1000000000000000,), }") + 1  # 10^15 rows: never reached
-    total = -(-(10 + room) // 64) * 64
-    body = body.ljust(total - 10 - 1) + b"\n"
+    body = (_NPY_DICT + f"'shape': ({rows},), }}").encode("latin1")
+    body = body.ljust(_NPY_LEN - 10 - 1) + b"\n"
     return b"\x93NUMPY\x01\x00" + len(body).to_bytes(2, "little") + body
 
 

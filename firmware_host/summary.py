@@ -131,11 +131,15 @@ def _series(rows: np.ndarray, prev: np.ndarray | None) -> dict[str, np.ndarray]:
     for name, (field, _) in _TIMED.items():
         v = rows[:, IDX[field]] / 1e3
         out[name] = v[np.isfinite(v)]
-    ext = rows if prev is None else np.vstack([prev, rows])
-    running = ext[:, IDX["state"]] == _RUNNING
+
+    def ext(name: str) -> np.ndarray:  # the column with the record before the chunk
+        v = rows[:, IDX[name]]
+        return v if prev is None else np.concatenate([prev[IDX[name] : IDX[name] + 1], v])
+
+    running = ext("state") == _RUNNING
     for ax in _AXES:
-        c = ext[:-1, IDX[f"i_{ax}_amp"]]
-        m = ext[1:, IDX[f"sense_{ax}_amp"]]
+        c = ext(f"i_{ax}_amp")[:-1]
+        m = ext(f"sense_{ax}_amp")[1:]
         ok = running[:-1] & running[1:] & np.isfinite(c) & np.isfinite(m) & (c >= 0.1)
         out[f"sense_ratio_{ax}"] = m[ok] / c[ok]
         out[f"sense_error_{ax}"] = np.abs(m[ok] - c[ok])
@@ -279,6 +283,13 @@ class RunAccumulator:
         return out
 
 
+class _Cols:
+    """A table seen through .col() only (no .chunks())."""
+
+    def __init__(self, table) -> None:
+        self.n, self.columns, self.col = table.n, table.columns, table.col
+
+
 def _table_chunks(t, tm) -> Iterator[np.ndarray]:
     """Records rebuilt from the tick and timing tables in bounded chunks (any table with
     .n, .columns, .col(): a TickLog's views, a TickTable, the tools' own)."""
@@ -361,8 +372,13 @@ def compute(
     source = lambda: _table_chunks(t, tm)  # noqa: E731
     if acc is None or acc.n != t.n:
         acc = RunAccumulator(path)
-        for rows in source():
-            acc(rows)
+        try:
+            for rows in source():
+                acc(rows)
+        except LookupError:  # rows lost: the figures of the rows still there (col: NaN)
+            acc = RunAccumulator(path)
+            for rows in _table_chunks(_Cols(t), _Cols(tm)):
+                acc(rows)
     acc.finish()
     pct = acc.percentiles(source)
     dt_s = 1.0 / rate_hz

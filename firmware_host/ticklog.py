@@ -90,6 +90,13 @@ class TableView:
             raise KeyError(name)
         return self._log.col(name)
 
+    def chunks(self, rows: int = READ_CHUNK_ROWS):
+        """Every record (all fields, not only this file's) in bounded chunks: TickLog.chunks."""
+        return self._log.chunks(rows)
+
+    def rows_lost(self) -> int:
+        return self._log.rows_lost()
+
 
 class TickLog:
     """The run's tick records: the tick fills one row per tick (new_record), the loop writes
@@ -136,6 +143,22 @@ class TickLog:
         row.fill(np.nan)
         self.n += 1
         return row
+
+    def append_rows(self, rows: np.ndarray) -> None:
+        """Append finished records in bulk (k x N_FIELDS: a replay, a tool, a test), writing
+        the oldest rows when the ring fills, as new_record does. Not RT-safe."""
+        rows = np.asarray(rows, dtype=np.float64).reshape(-1, N_FIELDS)
+        i = 0
+        while i < len(rows):
+            free = self._r - (self.n - self._written)
+            if free <= 0:
+                self._write_to(self.n)  # every row before them is finished
+                continue
+            k = min(free, len(rows) - i, self._r - self.n % self._r)
+            a = self.n % self._r
+            self._ring[a : a + k] = rows[i : i + k]
+            self.n += k
+            i += k
 
     def last(self) -> np.ndarray:
         return self._ring[(self.n - 1) % self._r]
