@@ -112,6 +112,8 @@ def execute(
     )
     follower = PathFollower(cfg.servo, path, SpeedModel.from_params(cfg.servo.model))
     loop = make_loop(cfg, devices, follower, log)
+    acc = summary.RunAccumulator(path)  # fed by the tick log as it writes: bounded memory
+    log.add_reader(acc)
     try:
         result = loop.run(heading_hint_rad=start[2])
         s = summary.compute(
@@ -120,6 +122,7 @@ def execute(
             seed=cfg.sim.seed,
             rate_hz=1e9 / result.period_ns,  # with sync = camera: the camera's rate
             ideal_time_s=follower.ideal_time_s(),
+            acc=acc,
         )
         log.write_summary(s)
         log.event(f"end: {result.state.value}" + (f" ({result.reason})" if result.reason else ""))
