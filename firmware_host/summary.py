@@ -29,6 +29,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
+from firmware_host.path_distance import PathDistance
 from firmware_host.quantiles import lerp, order_statistics, ranks_for
 from firmware_host.ticklog import (
     IDX,
@@ -45,7 +46,6 @@ _RUNNING = STATE_NAMES.index("RUNNING")  # the ticks that drove the coils
 _FOLLOW = PHASE_NAMES.index("follow")
 _TURN = PHASE_NAMES.index("turn")
 _AXES = ("x", "y", "z")
-_SUB = 512  # points per vectorised distance block (512 x segments floats)
 # series whose percentiles the summary reports: name -> (record field, percentiles)
 _TIMED = {f"{s}_ms": (f"{s}_us", (50.0, 99.0)) for s in STAGES}
 _TIMED |= {
@@ -59,27 +59,8 @@ def _wrap_deg(a: np.ndarray) -> np.ndarray:
 
 
 def path_distances(path, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
-    """path.distance_to for every point, vectorised (the same arithmetic: servo.paths
-    _closest_span over the whole path), in blocks of _SUB points (bounded memory)."""
-    p = np.asarray(path.points_mm, dtype=np.float64)
-    ends = np.vstack([p, p[:1]]) if path.closed else p
-    d = np.diff(ends, axis=0)
-    seg = np.hypot(d[:, 0], d[:, 1])
-    ux, uy = d[:, 0] / seg, d[:, 1] / seg
-    ax, ay = ends[:-1, 0], ends[:-1, 1]
-    s0 = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
-    big_l = float((s0 + seg)[-1])
-    t_lo = np.maximum(0.0 - s0, 0.0)
-    t_hi = np.minimum(big_l - s0, seg)
-    out = np.empty(len(x_mm))
-    for i in range(0, len(x_mm), _SUB):
-        x = x_mm[i : i + _SUB, None]
-        y = y_mm[i : i + _SUB, None]
-        t = np.minimum(np.maximum((x - ax) * ux + (y - ay) * uy, t_lo), t_hi)
-        dx = x - (ax + t * ux)
-        dy = y - (ay + t * uy)
-        out[i : i + _SUB] = np.sqrt((dx * dx + dy * dy).min(axis=1))
-    return out
+    """path.distance_to for every point (firmware_host.path_distance; the same numbers)."""
+    return PathDistance(path)(x_mm, y_mm)
 
 
 class _Sum:
@@ -162,6 +143,7 @@ class RunAccumulator:
 
     def __init__(self, path) -> None:
         self.path = path
+        self._dist = PathDistance(path) if path is not None else None  # indexed before the run
         self.n = 0
         self.truth_seen = False
         # the estimate stands in for the truth until (unless) the truth is seen
@@ -195,7 +177,7 @@ class RunAccumulator:
             x, y = col[f"{src}_x_mm"], col[f"{src}_y_mm"]
             ok = running & np.isfinite(x)
             if ok.any():
-                self.disp[src].add(path_distances(self.path, x[ok], y[ok]))
+                self.disp[src].add(self._dist(x[ok], y[ok]))
             herr[src] = np.abs(_wrap_deg(col["ref_heading_deg"] - col[f"{src}_heading_deg"]))
             self.herr[src].add(herr[src][follow])
         self._add_turns(phase == _TURN, herr)
