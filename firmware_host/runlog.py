@@ -197,7 +197,6 @@ class RunLog:
         self._readers: list[Callable[[np.ndarray], None]] = []
         self.rows_written = 0  # records on disk (whole rows in every table)
         self.write_error: LogWriteError | None = None
-        self._raised = False
         self.unwritten_events: deque[str] = deque(maxlen=200)  # events.log lines it refused
         self._events = None
         try:
@@ -328,7 +327,6 @@ class RunLog:
         self.event(f"log: {self.write_error}")
 
     def _raise_once(self) -> LogWriteError:
-        self._raised = True
         return self.write_error  # type: ignore[return-value]
 
     # ---- the rest of the folder ---------------------------------------------------------------

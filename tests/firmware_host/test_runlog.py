@@ -213,3 +213,32 @@ def test_two_runs_in_the_same_second_get_two_folders(tmp_path):
     now = dt.datetime(2026, 12, 16, 2, 0, 0, tzinfo=dt.UTC)
     a, b = make_run_dir(tmp_path, "n", now), make_run_dir(tmp_path, "n", now)
     assert a != b and a.name == "20261216T020000Z-n" and b.name == "20261216T020000Z-n-2"
+
+
+def test_a_plot_that_fails_is_one_line_in_events_log_not_an_exception(tmp_path):
+    from types import SimpleNamespace
+
+    from firmware_host import plots
+
+    class BrokenPath:
+        name = "broken"
+
+        @property
+        def points_mm(self):
+            raise ValueError("no points")
+
+    log = RunLog(tmp_path, lambda: 0)
+    tl = TickLog(log)
+    for row in records(300):
+        tl.new_record()[:] = row
+    tl.close()
+    log.close()
+    result = SimpleNamespace(ticks=tl.ticks, timing=tl.timing)
+    failed = plots.write_all(result, BrokenPath(), tmp_path, 200.0)
+    assert failed == [
+        "plot trajectory.png not written: ValueError: no points",
+        "plot errors.png not written: ValueError: no points",
+    ]
+    lines = (tmp_path / "events.log").read_text().splitlines()
+    assert lines == [f"plots {f}" for f in failed]
+    assert (tmp_path / "timing.png").stat().st_size > 0
