@@ -240,8 +240,12 @@ class RunLog:
         calls only feed the readers."""
         rows = np.ascontiguousarray(rows, dtype=np.float64)
         if len(rows):
-            for reader in self._readers:
-                reader(rows)
+            for reader in list(self._readers):
+                try:
+                    reader(rows)
+                except Exception as e:  # a reader's bug must not cost the log its rows
+                    self._readers.remove(reader)
+                    self.event(f"log: reader {reader!r} dropped: {type(e).__name__}: {e}")
         if self.write_error is not None:
             return
         names = ("ticks.csv", "timing.csv", RECORDS_FILE)

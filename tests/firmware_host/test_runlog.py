@@ -242,3 +242,20 @@ def test_a_plot_that_fails_is_one_line_in_events_log_not_an_exception(tmp_path):
     lines = (tmp_path / "events.log").read_text().splitlines()
     assert lines == [f"plots {f}" for f in failed]
     assert (tmp_path / "timing.png").stat().st_size > 0
+
+
+def test_a_reader_that_raises_is_dropped_and_the_rows_are_still_written(tmp_path):
+    log = RunLog(tmp_path, lambda: 0)
+    calls = []
+
+    def bad(rows):
+        calls.append(len(rows))
+        raise RuntimeError("bug")
+
+    log.add_reader(bad)
+    rows = records(100)
+    log.write_records(rows[:50])
+    log.write_records(rows[50:])
+    log.close()
+    assert calls == [50] and log.rows_written == 100
+    assert "dropped: RuntimeError: bug" in (tmp_path / "events.log").read_text()
