@@ -164,6 +164,11 @@ class TickLog:
         return self._ring[(self.n - 1) % self._r]
 
     # ---- between ticks and at the end -------------------------------------------------------
+    def start(self) -> None:
+        """Create the tables and write their headers now, before the first tick, so that no
+        file is opened later (optional: the first spill or close() does it otherwise)."""
+        self._run_log.write_records(self._ring[:0])
+
     def pending(self) -> int:
         """Finished rows not yet on disk (the newest row is not finished)."""
         return max(0, self.n - 1 - self._written)

@@ -76,6 +76,10 @@ def test_without_slack_the_ring_writes_in_the_tick_and_stays_bounded(tmp_path):
 def test_short_run_columns_are_views_of_the_ring_and_the_headers_are_written(tmp_path):
     log = RunLog(tmp_path, lambda: 0)
     tl = TickLog(log)
+    tl.start()  # the files exist before the first tick
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "events.log", "records.npy", "ticks.csv", "timing.csv"
+    ]  # fmt: skip
     tl.close()  # no row at all
     log.close()
     assert (tmp_path / "ticks.csv").read_text() == ",".join(TICK_COLUMNS) + "\n"
