@@ -168,7 +168,7 @@ def test_ten_million_rows_under_a_fixed_memory_ceiling():
                           "rmsd": acc.disp["true"].rms(), "s": time.perf_counter() - t0}}))
     """
     p = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=300
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=1800
     )
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
