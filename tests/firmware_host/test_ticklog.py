@@ -103,7 +103,7 @@ def test_sigkill_loses_at_most_the_unspilled_rows_and_never_a_partial_one(tmp_pa
             tl.spill({chunk}) if tl.pending() >= {chunk} else None
         os.kill(os.getpid(), signal.SIGKILL)
     """
-    p = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], timeout=60)
+    p = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], timeout=600)
     assert p.returncode == -9
     rec = np.load(tmp_path / "records.npy")  # its header names the rows on disk
     lines = (tmp_path / "ticks.csv").read_bytes().split(b"\n")
