@@ -1,9 +1,16 @@
-"""Kalman pose estimator (filterpy): smooths tracker measurements, bridges lost frames and
-extrapolates the pose to the moment a command takes effect (latency compensation).
+"""Kalman pose estimator: smooths tracker measurements, bridges lost frames and extrapolates
+the pose to the moment a command takes effect (latency compensation).
 
 State x = [x_mm, y_mm, vx_mm_s, vy_mm_s, heading_rad, turn_rate_rad_s]: constant velocity in
-the plane, constant turn rate for the heading (both linear, so a plain KalmanFilter). The
+the plane, constant turn rate for the heading (both linear, so a plain Kalman filter). The
 heading is an angle: its residual is wrapped to [-pi, pi) and the state heading re-wrapped.
+
+F, Q, H, R and the initial P are block diagonal over (x, vx), (y, vy), (heading, turn_rate),
+so the filter is run as three exact 2-state filters in scalar math (tracker.kalman.RatePair):
+a few microseconds per update where filterpy's KalmanFilter on the 6 x 6 matrices took
+~140 us (1.3 ms p99). filterpy stays the reference: tests/tracker/test_estimator.py checks
+the same state and covariance over 10,000 steps. `x`, `P`, `F`, `Q`, `H`, `R` and the
+innovation `y` with its variance `S` are there to inspect and log under filterpy's names.
 """
 
 from __future__ import annotations
@@ -12,14 +19,15 @@ import math
 from dataclasses import dataclass, fields
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
 
 from hal import Measurement, Pose, wrap_angle
 from hal.params import param
+from tracker.kalman import RatePair
 
 _NS = 1e-9
 _IX, _IY, _IVX, _IVY, _IH, _IW = range(6)
+# the (level, rate) pairs of the state, in the order of the measurement z = [x, y, heading]
+_PAIRS = ((_IX, _IVX), (_IY, _IVY), (_IH, _IW))
 
 
 @dataclass(frozen=True)
@@ -44,29 +52,41 @@ class EstimatorParams:
 
 
 def transition(dt_s: float) -> np.ndarray:
-    """F(dt): constant velocity (x, y) and constant turn rate (heading). RT-safe."""
+    """F(dt): constant velocity (x, y) and constant turn rate (heading). Not RT-safe
+    (allocates; for inspection and the reference filter, the loop uses RatePair)."""
     f = np.eye(6)
     # x += vx dt; y += vy dt; heading += turn_rate dt
     f[_IX, _IVX] = f[_IY, _IVY] = f[_IH, _IW] = dt_s
     return f
 
 
+def process_noise(dt_s: float, accel_var: float, turn_accel_var: float) -> np.ndarray:
+    """Q(dt): piecewise-white acceleration per (level, rate) pair, filterpy's
+    Q_discrete_white_noise(dim=2) on each block. Not RT-safe (allocates)."""
+    q = np.zeros((6, 6))
+    blk = np.array([[0.25 * dt_s**4, 0.5 * dt_s**3], [0.5 * dt_s**3, dt_s**2]])
+    for (i, j), var in zip(_PAIRS, (accel_var, accel_var, turn_accel_var), strict=True):
+        q[np.ix_((i, j), (i, j))] = var * blk
+    return q
+
+
 class PoseEstimator:
-    """filterpy KalmanFilter over [x, y, vx, vy, heading, turn_rate]; time in int ns."""
+    """Kalman filter over [x, y, vx, vy, heading, turn_rate]; time in int ns."""
 
     def __init__(self, params: EstimatorParams | None = None, **kwargs: float) -> None:
         if params is not None and kwargs:
             raise TypeError("pass either an EstimatorParams or keyword parameters")
         self.params = params if params is not None else EstimatorParams(**kwargs)
         p = self.params
-        self.kf = KalmanFilter(dim_x=6, dim_z=3)
-        self.kf.H = np.zeros((3, 6))
-        self.kf.H[0, _IX] = self.kf.H[1, _IY] = self.kf.H[2, _IH] = 1.0
-        self.kf.R = np.diag([p.pos_noise_mm**2, p.pos_noise_mm**2, p.heading_noise_rad**2])
-        self._h_xy = self.kf.H[:2].copy()
-        self._r_xy = self.kf.R[:2, :2].copy()
+        qa, qw = p.accel_noise_mm_s2**2, p.turn_accel_noise_rad_s2**2
+        ra, rh = p.pos_noise_mm**2, p.heading_noise_rad**2
+        self._fx, self._fy, self._fh = RatePair(qa, ra), RatePair(qa, ra), RatePair(qw, rh)
+        self._pairs = (self._fx, self._fy, self._fh)
+        # H and R of the full filter, for inspection and the reference (constant)
+        self.H = np.zeros((3, 6))
+        self.H[0, _IX] = self.H[1, _IY] = self.H[2, _IH] = 1.0
+        self.R = np.diag([ra, ra, rh])
         self.t_ns: int | None = None
-        self.innovation = np.zeros(3)
 
     @classmethod
     def from_params(cls, p: EstimatorParams) -> PoseEstimator:
@@ -75,31 +95,13 @@ class PoseEstimator:
     def reset(self, x_mm: float, y_mm: float, heading_rad: float, t_ns: int) -> Pose:
         """Start at rest at this pose; the velocities are unknown (init sigmas)."""
         p = self.params
-        self.kf.x = np.array([[x_mm], [y_mm], [0.0], [0.0], [wrap_angle(heading_rad)], [0.0]])
-        self.kf.P = np.diag(
-            [
-                p.init_pos_sd_mm**2,
-                p.init_pos_sd_mm**2,
-                p.init_vel_sd_mm_s**2,
-                p.init_vel_sd_mm_s**2,
-                p.init_heading_sd_rad**2,
-                p.init_turn_sd_rad_s**2,
-            ]
-        )
+        pos2, vel2 = p.init_pos_sd_mm**2, p.init_vel_sd_mm_s**2
+        self._fx.reset(x_mm, 0.0, pos2, vel2)
+        self._fy.reset(y_mm, 0.0, pos2, vel2)
+        self._fh.reset(wrap_angle(heading_rad), 0.0, p.init_heading_sd_rad**2,
+                       p.init_turn_sd_rad_s**2)  # fmt: skip
         self.t_ns = int(t_ns)
-        self.innovation = np.zeros(3)
         return self.pose()
-
-    def _q(self, dt_s: float) -> np.ndarray:
-        p = self.params
-        q = np.zeros((6, 6))
-        # piecewise-white acceleration, per axis on (position, velocity)
-        qa = Q_discrete_white_noise(dim=2, dt=dt_s, var=p.accel_noise_mm_s2**2)
-        qw = Q_discrete_white_noise(dim=2, dt=dt_s, var=p.turn_accel_noise_rad_s2**2)
-        for i, j in ((_IX, _IVX), (_IY, _IVY), (_IH, _IW)):
-            blk = qw if i == _IH else qa
-            q[np.ix_((i, j), (i, j))] = blk
-        return q
 
     def _require(self) -> int:
         if self.t_ns is None:
@@ -110,11 +112,14 @@ class PoseEstimator:
         """Advance the filter to t_ns (no-op for t_ns not after the filter time). RT-safe."""
         t0 = self._require()
         remaining = (int(t_ns) - t0) * _NS
+        fx, fy, fh = self._pairs
         while remaining > 0.0:
             dt = min(remaining, self.params.max_dt_s)
-            # x = F x ; P = F P F' + Q
-            self.kf.predict(F=transition(dt), Q=self._q(dt))
-            self.kf.x[_IH, 0] = wrap_angle(float(self.kf.x[_IH, 0]))
+            # x = F x ; P = F P F' + Q, pair by pair
+            fx.predict(dt)
+            fy.predict(dt)
+            fh.predict(dt)
+            fh.a = wrap_angle(fh.a)
             remaining -= dt
         self.t_ns = max(t0, int(t_ns))
         return self.pose()
@@ -124,46 +129,80 @@ class PoseEstimator:
         is None. A lost measurement only predicts. RT-safe."""
         self.predict(meas.t_ns)
         if meas.lost:
-            self.innovation = np.zeros(3)
+            for f in self._pairs:
+                f.y = f.s = 0.0
             return self.pose()
-        kf = self.kf
-        if meas.heading_rad is None:
-            z = np.array([[meas.x_mm], [meas.y_mm]])
-            kf.update(z, R=self._r_xy, H=self._h_xy)
-            self.innovation = np.array([kf.y[0, 0], kf.y[1, 0], 0.0])
+        # y = z - H x, S = H P H' + R, K = P H' S^-1, x = x + K y, P = (I - K H) P
+        self._fx.update(meas.x_mm)
+        self._fy.update(meas.y_mm)
+        if meas.heading_rad is not None:
+            fh = self._fh
+            # the wrapped residual: the heading measured across +-pi is a small correction
+            fh.update_residual(wrap_angle(meas.heading_rad - fh.a))
+            fh.a = wrap_angle(fh.a)
         else:
-            # move z's heading next to the state's so that y = z - Hx is the wrapped residual
-            h = float(kf.x[_IH, 0])
-            zh = h + wrap_angle(meas.heading_rad - h)
-            kf.update(np.array([[meas.x_mm], [meas.y_mm], [zh]]))
-            self.innovation = kf.y[:, 0].copy()
-        kf.x[_IH, 0] = wrap_angle(float(kf.x[_IH, 0]))
+            self._fh.y = self._fh.s = 0.0
         return self.pose()
 
     def predict_ahead(self, t_ns: int) -> Pose:
-        """The pose extrapolated to t_ns without changing the filter. RT-safe."""
+        """The pose extrapolated to t_ns (x = F x) without changing the filter. RT-safe."""
         t0 = self._require()
         dt = max(int(t_ns) - t0, 0) * _NS
-        x = transition(dt) @ self.kf.x
-        return self._pose_of(x[:, 0], max(t0, int(t_ns)))
+        fx, fy, fh = self._pairs
+        return Pose(
+            t_ns=max(t0, int(t_ns)),
+            x_mm=fx.a + dt * fx.b,
+            y_mm=fy.a + dt * fy.b,
+            heading_rad=wrap_angle(fh.a + dt * fh.b),
+            vx_mm_s=fx.b,
+            vy_mm_s=fy.b,
+            turn_rate_rad_s=fh.b,
+        )
 
     def pose(self) -> Pose:
-        """Current estimate as a hal.Pose."""
-        return self._pose_of(self.kf.x[:, 0], self._require())
+        """Current estimate as a hal.Pose. RT-safe."""
+        t = self._require()
+        fx, fy, fh = self._pairs
+        return Pose(t, fx.a, fy.a, wrap_angle(fh.a), fx.b, fy.b, fh.b)
+
+    # ---- inspection (not RT-safe: each builds a new array) ---------------------------------
+    @property
+    def x(self) -> np.ndarray:
+        """The state x (6,), order [x, y, vx, vy, heading, turn_rate]."""
+        x = np.empty(6)
+        for (i, j), f in zip(_PAIRS, self._pairs, strict=True):
+            x[i], x[j] = f.a, f.b
+        return x
+
+    @property
+    def P(self) -> np.ndarray:  # noqa: N802 (the textbook's name)
+        """The covariance P (6 x 6), state order as x."""
+        p = np.zeros((6, 6))
+        for (i, j), f in zip(_PAIRS, self._pairs, strict=True):
+            p[i, i], p[i, j], p[j, i], p[j, j] = f.paa, f.pab, f.pab, f.pbb
+        return p
 
     @property
     def covariance(self) -> np.ndarray:
         """P (6 x 6), state order [x, y, vx, vy, heading, turn_rate]."""
-        return self.kf.P.copy()
+        return self.P
 
-    @staticmethod
-    def _pose_of(x: np.ndarray, t_ns: int) -> Pose:
-        return Pose(
-            t_ns=t_ns,
-            x_mm=float(x[_IX]),
-            y_mm=float(x[_IY]),
-            heading_rad=wrap_angle(float(x[_IH])),
-            vx_mm_s=float(x[_IVX]),
-            vy_mm_s=float(x[_IVY]),
-            turn_rate_rad_s=float(x[_IW]),
-        )
+    def F(self, dt_s: float) -> np.ndarray:  # noqa: N802
+        """The transition F(dt) (6 x 6)."""
+        return transition(dt_s)
+
+    def Q(self, dt_s: float) -> np.ndarray:  # noqa: N802
+        """The process noise Q(dt) (6 x 6)."""
+        p = self.params
+        return process_noise(dt_s, p.accel_noise_mm_s2**2, p.turn_accel_noise_rad_s2**2)
+
+    @property
+    def innovation(self) -> np.ndarray:
+        """y = z - H x of the last update, [x_mm, y_mm, heading_rad] (0 where nothing was
+        measured: a lost frame, a frame without heading, a predict)."""
+        return np.array([f.y for f in self._pairs])
+
+    @property
+    def innovation_var(self) -> np.ndarray:
+        """diag(S) = diag(H P H' + R) of the last update (0 where nothing was measured)."""
+        return np.array([f.s for f in self._pairs])

@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 
 from hal import Measurement, wrap_angle
 from tracker import EstimatorParams, PoseEstimator
+from tracker.estimator_reference import FilterpyPoseFilter
 
 MS = 1_000_000  # ns
 
@@ -63,11 +64,11 @@ def test_estimator_bridges_a_lost_measurement_by_prediction():
 def test_predict_ahead_extrapolates_without_changing_the_filter():
     est = PoseEstimator()
     t_last = _constant_velocity(est, 50)
-    x_before, p_before = est.kf.x.copy(), est.covariance
+    x_before, p_before = est.x, est.covariance
     ahead = est.predict_ahead(t_last + 100 * MS)
     assert ahead.x_mm == pytest.approx(5.0 * (t_last + 100 * MS) * 1e-9, abs=0.05)
     assert ahead.vx_mm_s == pytest.approx(5.0, abs=0.2)
-    np.testing.assert_array_equal(est.kf.x, x_before)
+    np.testing.assert_array_equal(est.x, x_before)
     np.testing.assert_array_equal(est.covariance, p_before)
     assert est.t_ns == t_last
 
@@ -115,4 +116,58 @@ def test_state_heading_stays_wrapped(headings):
     for k, h in enumerate(headings, start=1):
         pose = est.update(_meas(k * 20 * MS, 0.0, 0.0, h))
         assert -math.pi <= pose.heading_rad < math.pi
-        assert -math.pi <= est.kf.x[4, 0] < math.pi
+        assert -math.pi <= est.x[4] < math.pi
+
+
+def test_scalar_filter_matches_filterpy_over_10000_steps_with_wraps_and_misses():
+    rng = np.random.default_rng(10)
+    p = EstimatorParams(max_dt_s=0.05)
+    est = PoseEstimator(p)
+    est.reset(1.0, -2.0, 3.0, 0)
+    ref = FilterpyPoseFilter(p, 1.0, -2.0, 3.0)
+    t_ns, x, y, h = 0, 1.0, -2.0, 3.0
+    wraps = lost = no_heading = long_gaps = 0
+    worst_x = worst_p = 0.0
+    for _ in range(10_000):
+        # 10 ms ticks with jitter, now and then a long gap split into max_dt steps
+        gap_ns = int(rng.integers(7, 14)) * 1_000_000 + int(rng.integers(0, 1000))
+        if rng.random() < 0.01:
+            gap_ns += 120_000_000
+            long_gaps += 1
+        t_ns += gap_ns
+        # a swimmer turning at up to 3 rad/s: the heading crosses +-pi again and again
+        x += rng.normal(0.0, 0.05)
+        y += rng.normal(0.0, 0.05)
+        h_new = wrap_angle(h + rng.uniform(-0.05, 0.12))
+        wraps += abs(h_new - h) > math.pi
+        h = h_new
+        u = rng.random()
+        heading = None if u < 0.1 else wrap_angle(h + rng.normal(0.0, 0.03))
+        m = _meas(t_ns, x + rng.normal(0.0, 0.05), y + rng.normal(0.0, 0.05), heading,
+                  lost=u > 0.93)  # fmt: skip
+        lost += m.lost
+        no_heading += heading is None and not m.lost
+        ref.predict((t_ns - est.t_ns) * 1e-9)
+        y_ref = ref.update(m)
+        est.update(m)
+        x_ref, p_ref = ref.kf.x[:, 0], ref.kf.P
+        dx = np.abs(est.x - x_ref)
+        dx[4] = abs(wrap_angle(est.x[4] - x_ref[4]))  # equal angles either side of +-pi
+        worst_x = max(worst_x, float(dx.max()))
+        worst_p = max(worst_p, float(np.abs(est.P - p_ref).max()))
+        np.testing.assert_allclose(est.innovation, y_ref, rtol=0.0, atol=1e-9)
+    assert worst_x <= 1e-9 and worst_p <= 1e-9, (worst_x, worst_p)
+    # the run did exercise what it claims to
+    assert wraps > 50 and lost > 500 and no_heading > 500 and long_gaps > 50
+
+
+def test_filter_matrices_are_filterpys():
+    from filterpy.common import Q_discrete_white_noise
+
+    est = PoseEstimator(accel_noise_mm_s2=3.0, turn_accel_noise_rad_s2=0.5)
+    q = est.Q(0.01)
+    np.testing.assert_allclose(q[np.ix_((0, 2), (0, 2))], Q_discrete_white_noise(2, 0.01, 9.0))
+    np.testing.assert_allclose(q[np.ix_((4, 5), (4, 5))], Q_discrete_white_noise(2, 0.01, 0.25))
+    assert est.F(0.01)[0, 2] == est.F(0.01)[4, 5] == 0.01
+    assert est.H @ np.arange(6.0) == pytest.approx([0.0, 1.0, 4.0])
+    np.testing.assert_array_equal(np.diag(est.R), [0.05**2, 0.05**2, 0.03**2])
