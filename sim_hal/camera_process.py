@@ -7,7 +7,11 @@ expensive part, rendering a 1280 x 1024 frame: each capture that can still be de
 sent to a child process (camera_process.serve), which renders it with the same
 renderer and noise slice into a ring of frame buffers in shared memory and reports back. So
 a frame is byte-identical to SimCamera's, and the loop's camera stage costs what a real
-camera's read costs: a poll, a copy of the buffer, the physics catch-up.
+camera's read costs: a poll and the physics catch-up. The frame's image is a read-only view
+of its slot in the ring, not a copy, as a camera driver hands out its DMA buffer: copying
+1.3 MB per frame cost the camera stage ~0.1-0.3 ms and, by pushing the tracker's own working
+set out of the CPU caches, made the next tracker update ~40 % slower (tools/bench_hotpath.py,
+"fresh copy" against "hot").
 
 read() gives the newest frame whose capture time + latency <= now *and* whose render is done
 (on a wall clock a render that is late is like a frame arriving late: the previous frame, or
@@ -15,7 +19,9 @@ None). With wait_for_render (for a virtual clock, where no time passes while wai
 blocks until the due frame is rendered.
 
 Buffer reuse is safe by construction: a slot is rewritten only for a capture n_slots frames
-later, and captures older than the kept window are never delivered.
+later, and captures older than the kept window are never delivered. So a delivered image
+stays as it was for n_slots - latency_frames - 1 frame periods after it arrives (7 with the
+defaults): ample for the tick that tracks it; whoever keeps a frame longer copies it.
 """
 
 from __future__ import annotations
@@ -127,6 +133,7 @@ class ProcessCamera(CaptureBook):
             os.close(fd)
         self._buf = np.frombuffer(self._map, dtype=np.uint8).reshape(self.n_slots, h, w)
         self._buf.fill(0)  # fault the pages in here, not in the first reads of a run
+        self._buf.flags.writeable = False  # the child writes the slots; frames are views
         r_req, w_req = os.pipe()
         r_done, w_done = os.pipe()
         root = str(Path(__file__).resolve().parents[1])
@@ -184,7 +191,10 @@ class ProcessCamera(CaptureBook):
             self._done = None
         self._buf = None
         if self._map is not None:
-            self._map.close()
+            try:
+                self._map.close()
+            except BufferError:  # a frame's view is still held: unmapped when it goes
+                pass
             self._map = None
 
     def _receive(self, block: bool) -> None:
@@ -206,7 +216,8 @@ class ProcessCamera(CaptureBook):
     def read(self) -> Frame | None:
         """Newest frame ready and rendered by now, or None if none is new. RT-safe.
 
-        Costs the physics catch-up, a poll and a copy of the frame (~0.1 ms at 1280 x 1024)."""
+        Costs the physics catch-up and a poll; the image is a read-only view of the frame's
+        slot in the shared ring (valid for the frames the module doc says)."""
         if not self.is_open:
             raise RuntimeError("ProcessCamera.read() before open()")
         self._advance()
@@ -229,7 +240,7 @@ class ProcessCamera(CaptureBook):
         centre, bbox = self._rendered.pop(due.seq)
         for s in [s for s in self._rendered if s < due.seq]:  # overtaken: never delivered
             del self._rendered[s]
-        return self._deliver(due, self._buf[due.seq % self.n_slots].copy(), centre, bbox)
+        return self._deliver(due, self._buf[due.seq % self.n_slots], centre, bbox)
 
     def _newest_rendered(self, ready_ns: int) -> Capture | None:
         for c in reversed(self._captures):
