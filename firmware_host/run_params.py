@@ -18,12 +18,18 @@ class RunParams:
         doc="sim: the simulated bench; bench: the real devices",
         choices=("sim", "bench"),
     )
-    rate_hz: float = param(100.0, "Hz", 20.0, 200.0, "fixed loop rate (sync = fixed)")
+    rate_hz: float = param(
+        100.0, "Hz", 20.0, 200.0, "loop rate at sync = fixed (sync = camera: the camera's)"
+    )
+    # camera by default: a tick just after each frame arrives tracks the newest frame at its
+    # youngest, so capture -> field takes frame latency + offset + one tick (11.4 ms p50 at
+    # 100 fps, one frame of latency); fixed ticks meet frames at whatever phase start-up
+    # gave, up to one period later (16.7-21.5 ms p50 measured, issue 10)
     sync: str = param(
-        "fixed",
+        "camera",
         "-",
-        doc="fixed: ticks at rate_hz; camera: ticks at the camera's own frame period, "
-        "sync_offset_ms after each frame arrives",
+        doc="camera: ticks at the camera's own frame period, sync_offset_ms after each frame "
+        "arrives (the lowest latency); fixed: ticks at rate_hz, at any phase to the frames",
         choices=("fixed", "camera"),
     )
     sync_offset_ms: float = param(
