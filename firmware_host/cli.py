@@ -5,8 +5,10 @@
     doctor  --config FILE       check every configured device and driver, in plain words
     params  [--config FILE]     every config key with its default, unit and range
 
-Bad input gives one line on stderr naming what is wrong and exit code 2, with nothing
-started. A run that ends SAFE (a fault) exits 1.
+Exit codes (firmware_host.exit_codes, the same table for every command and tool):
+0 completed, 1 fault (SAFE), 2 bad input (one line on stderr naming it; nothing started),
+3 operator stop (Ctrl-C, SIGTERM, console stop / e-stop), 4 coils NOT confirmed zero (takes
+precedence). A run's last line says in words which it was.
 """
 
 from __future__ import annotations
@@ -15,8 +17,9 @@ import argparse
 import sys
 
 from firmware_host.config import ConfigError
+from firmware_host.exit_codes import ExitCode, final_line
 
-EXIT_OK, EXIT_FAULT, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_FAULT, EXIT_USAGE = ExitCode.COMPLETED, ExitCode.FAULT, ExitCode.BAD_INPUT
 
 
 class _Parser(argparse.ArgumentParser):
@@ -67,16 +70,24 @@ def main(argv: list[str] | None = None) -> int:
             if args.config:
                 config.load(BenchConfig, args.config)
             print("\n".join(config.describe(BenchConfig)))
-            return EXIT_OK
+            return int(EXIT_OK)
         if args.cmd == "doctor":
             from firmware_host.doctor import doctor
 
             rep = doctor(args.config)
             print(rep.text())
-            return EXIT_USAGE if rep.unreadable else (EXIT_OK if rep.ok else EXIT_FAULT)
+            return int(EXIT_USAGE if rep.unreadable else (EXIT_OK if rep.ok else EXIT_FAULT))
         from firmware_host.session import run_from_args
 
         return run_from_args(args)
     except ConfigError as e:
-        print(f"firmware_host: {e}", file=sys.stderr)
-        return EXIT_USAGE
+        print(f"firmware_host: {_one_line(str(e))}", file=sys.stderr)
+        return int(EXIT_USAGE)
+    except KeyboardInterrupt:  # Ctrl-C before the loop took over its signals: nothing live
+        print(final_line(ExitCode.OPERATOR_STOP, "interrupted before the run"), file=sys.stderr)
+        return int(ExitCode.OPERATOR_STOP)
+
+
+def _one_line(text: str) -> str:
+    """A message for one stderr line: no newline may split it."""
+    return " ".join(text.split("\n")) if "\n" in text else text

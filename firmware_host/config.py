@@ -10,6 +10,8 @@ the same checks.
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import math
 import tomllib
 import typing
 from pathlib import Path
@@ -41,7 +43,7 @@ def _allowed(f: dataclasses.Field, typ: Any) -> str:
 
 def _coerce(key: str, value: Any, f: dataclasses.Field, typ: Any) -> Any:
     """Check one scalar against its field's type, range and choices."""
-    bad = f"{key} = {value!r} is not allowed (expected {_allowed(f, typ)})"
+    bad = f"{key} = {_short(value)} is not allowed (expected {_allowed(f, typ)})"
     if typ is bool:
         if not isinstance(value, bool):
             raise ConfigError(bad)
@@ -52,9 +54,11 @@ def _coerce(key: str, value: Any, f: dataclasses.Field, typ: Any) -> Any:
     elif typ is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(bad)
+        if isinstance(value, int) and abs(value) > 1e300:
+            raise ConfigError(bad)  # float() of a huge int overflows, or loses its meaning
         value = float(value)
-        if value != value:  # NaN
-            raise ConfigError(bad)
+        if not math.isfinite(value):  # NaN, or 1e999 read as inf: never a setting
+            raise ConfigError(f"{key} = {value!r} is not a finite number ({_allowed(f, typ)})")
     elif typ is str:
         if not isinstance(value, str):
             raise ConfigError(bad)
@@ -70,33 +74,71 @@ def _coerce(key: str, value: Any, f: dataclasses.Field, typ: Any) -> Any:
     return value
 
 
-def build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
-    """Instantiate the parameter dataclass `cls` from a (possibly partial) TOML table."""
+def _unknown(key: str, prefix: str, fields: dict[str, dataclasses.Field]) -> str:
+    """'unknown key run.rte_hz (did you mean rate_hz?)', or the table's known keys."""
+    near = difflib.get_close_matches(key, list(fields), n=1, cutoff=0.6)
+    if near:
+        return f"unknown key {prefix}{key} (did you mean {near[0]}?)"
+    return f"unknown key {prefix}{key} (known in this table: {', '.join(sorted(fields))})"
+
+
+def _build(cls: type, data: Any, prefix: str, errors: list[str]) -> Any:
+    """build(), collecting every problem in errors (None when there was one here)."""
+    where = prefix.rstrip(".") or "config"
     if not isinstance(data, dict):
-        raise ConfigError(f"{prefix.rstrip('.') or 'config'} must be a table, got {data!r}")
+        errors.append(f"{where} must be a table, got {_short(data)}")
+        return None
     fields = {f.name: f for f in dataclasses.fields(cls)}
     types = _field_types(cls)
+    n0 = len(errors)
     for k in data:
         if k not in fields:
-            known = ", ".join(sorted(fields))
-            raise ConfigError(f"unknown key {prefix}{k} (known in this table: {known})")
+            errors.append(_unknown(k, prefix, fields))
     kwargs = {}
     for name, f in fields.items():
         if name not in data:
             continue
         key = prefix + name
-        if _is_section(f):
-            kwargs[name] = build(types[name], data[name], key + ".")
-        else:
-            kwargs[name] = _coerce(key, data[name], f, types[name])
+        try:
+            if _is_section(f):
+                kwargs[name] = _build(types[name], data[name], key + ".", errors)
+            else:
+                kwargs[name] = _coerce(key, data[name], f, types[name])
+        except ConfigError as e:
+            errors.append(str(e))
+    if len(errors) > n0:
+        return None
     try:
         return cls(**kwargs)
     except ValueError as e:  # a table's own cross-key check (e.g. b_min <= b_max)
-        raise ConfigError(f"{prefix.rstrip('.') or 'config'}: {e}") from None
+        errors.append(f"{where}: {e}")
+        return None
+
+
+def build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
+    """Instantiate the parameter dataclass `cls` from a (possibly partial) TOML table.
+
+    Every problem is reported, not only the first: one ConfigError, one line, the problems
+    separated by '; ', each unknown key with a "did you mean" for a near miss."""
+    errors: list[str] = []
+    obj = _build(cls, data, prefix, errors)
+    if errors:
+        head = f"{len(errors)} problems: " if len(errors) > 1 else ""
+        raise ConfigError(head + "; ".join(errors))
+    return obj
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """repr() cut to a readable length (a value can be a whole table or a long string)."""
+    r = repr(value)
+    return r if len(r) <= limit else r[: limit - 3] + "..."
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """'sim.swimmer.speed_gain=0.6' -> (['sim', 'swimmer', 'speed_gain'], 0.6)."""
+    if "\n" in text or "\r" in text or "\0" in text:
+        # tomllib would read a second line as another key and drop it without a word
+        raise ConfigError(f"--set {_short(text)}: a value may not hold a newline or NUL")
     if "=" not in text:
         raise ConfigError(f"--set {text!r}: expected section.key=value")
     key, raw = text.split("=", 1)
@@ -122,15 +164,34 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return data
 
 
-def load(cls: type, path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Any:
-    """Read, override and validate a TOML config file into the dataclass tree `cls`."""
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """A TOML file as a dict; every way it can be unreadable is one ConfigError line."""
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"config {p} is a directory, not a TOML file")
     if not p.is_file():
         raise ConfigError(f"config file not found: {p}")
     try:
-        data = tomllib.loads(p.read_text())
+        raw = p.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"config {p} cannot be read: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        raise ConfigError(
+            f"config {p} is not UTF-8 text (byte 0x{raw[e.start]:02x} on line {line}); "
+            "save it as UTF-8"
+        ) from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: not valid TOML ({e})") from None
+
+
+def load(cls: type, path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Any:
+    """Read, override and validate a TOML config file into the dataclass tree `cls`."""
+    data = read_toml(path)
     apply_overrides(data, list(overrides))
     return build(cls, data)
 

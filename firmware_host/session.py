@@ -2,31 +2,58 @@
 
 from __future__ import annotations
 
+import re
+import sys
 from pathlib import Path
 
-from firmware_host import config, plots, summary
+from firmware_host import config, exit_codes, plots, summary
 from firmware_host.bench_config import BenchConfig
 from firmware_host.config import ConfigError
+from firmware_host.exit_codes import ExitCode
 from firmware_host.loop import ClosedLoop, Devices, LoopResult
 from firmware_host.runlog import RunLog, make_run_dir
 from hal import CoilCalibration
 from servo import PathFollower, SpeedModel, make_path
 from tracker import MSFTM, PoseEstimator, find_swimmer
 
+try:  # the storage branch's own errors; until it lands, an OSError is what they are
+    from firmware_host.runlog import LogWriteError, RunDirError
+except ImportError:  # pragma: no cover - depends on the merge order
+    LogWriteError = RunDirError = OSError
+
+
+_NAME_OK = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,63}")
+
+
+def check_run_name(name: str) -> str:
+    """A run name becomes part of a folder name inside --out: letters, digits and . _ + -
+    only (no '/', '..', NUL, quotes or spaces), at most 64 characters. Raises ConfigError."""
+    if _NAME_OK.fullmatch(name) is None or ".." in name:
+        raise ConfigError(
+            f"run.name = {name!r} is not allowed (expected 1-64 of letters, digits, '.', '_', "
+            "'+', '-', starting with a letter or digit, no '..')"
+        )
+    return name
+
 
 def resolve_config(
     path: str, sets: list[str], *, duration=None, seed=None, realtime=False, name=None
 ) -> BenchConfig:
+    """The config file, its overrides and the command line's own flags, validated once.
+
+    Raises ConfigError (one line, every problem) for any bad input."""
     overrides = list(sets)
     if duration is not None:
-        overrides.append(f"run.duration_s={duration}")
+        overrides.append(f"run.duration_s={duration!r}")
     if seed is not None:
         overrides.append(f"sim.seed={seed}")
     if realtime:
         overrides.append("run.realtime=true")
     if name is not None:
-        overrides.append(f'run.name="{name}"')
-    return config.load(BenchConfig, path, overrides)
+        overrides.append(f'run.name="{check_run_name(name)}"')
+    cfg = config.load(BenchConfig, path, overrides)
+    check_run_name(cfg.run.name)
+    return cfg
 
 
 def get_path(name: str, cfg: BenchConfig):
@@ -96,24 +123,68 @@ def make_loop(cfg: BenchConfig, devices: Devices, servo, log: RunLog) -> ClosedL
     )
 
 
+class RunFolderError(ConfigError):
+    """The run folder cannot be made (an unwritable --out, --out naming a file): bad input,
+    nothing started."""
+
+
+class LogLostError(RuntimeError):
+    """The run's log could not be written (disk full ...) after the coils were zeroed; the
+    summary is kept here so that it can still be printed."""
+
+    def __init__(self, message: str, state: str, reason: str | None, signal: str | None,
+                 summary: dict | None, run_dir: Path) -> None:  # fmt: skip
+        super().__init__(message)
+        self.state, self.reason, self.signal = state, reason, signal
+        self.summary, self.run_dir = summary, run_dir
+
+
+def _why(e: OSError) -> str:
+    return e.strerror or str(e) or type(e).__name__
+
+
+def _make_run_dir(out_root: str | Path, name: str) -> Path:
+    try:
+        return make_run_dir(out_root, name)
+    except (RunDirError, OSError) as e:  # RunDirError: the storage branch's own, if present
+        what = _why(e) if isinstance(e, OSError) else str(e)
+        raise RunFolderError(f"cannot make a run folder in --out {out_root}: {what}") from None
+
+
 def execute(
     cfg: BenchConfig, path_name: str, out_root: str | Path
 ) -> tuple[dict, Path, LoopResult]:
-    """Run the loop once; returns (summary, run folder, result)."""
+    """Run the loop once; returns (summary, run folder, result).
+
+    Raises ConfigError (nothing started) for bad input, LogLostError when the coils were
+    zeroed but the log could not be written."""
     path = get_path(path_name, cfg)
+    check_replay(cfg)
     start = path.start_pose()
     devices = build_devices(cfg, start)
-    run_dir = make_run_dir(out_root, f"{cfg.run.name}-{path.name}")
-    log = RunLog(run_dir, devices.clock.now_ns)
-    log.write_config(config.dump_toml(cfg))
-    log.event(
-        f"run {run_dir.name}: path {path.name}, backend {cfg.run.backend}, "
-        f"seed {cfg.sim.seed}, rate {cfg.run.rate_hz} Hz"
-    )
+    run_dir = _make_run_dir(out_root, f"{cfg.run.name}-{path.name}")
+    try:
+        log = RunLog(run_dir, devices.clock.now_ns)
+        log.write_config(config.dump_toml(cfg))
+        log.event(
+            f"run {run_dir.name}: path {path.name}, backend {cfg.run.backend}, "
+            f"seed {cfg.sim.seed}, rate {cfg.run.rate_hz} Hz"
+        )
+    except (LogWriteError, OSError) as e:  # nothing opened yet: the folder is not writable
+        raise RunFolderError(f"cannot write in the run folder {run_dir}: {_why(e)}") from None
     follower = PathFollower(cfg.servo, path, SpeedModel.from_params(cfg.servo.model))
     loop = make_loop(cfg, devices, follower, log)
+    s = None
     try:
-        result = loop.run(heading_hint_rad=start[2])
+        try:
+            result = loop.run(heading_hint_rad=start[2])
+        except (LogWriteError, OSError) as e:  # the loop zeroed the coils before its flush
+            sf = loop.safety
+            sf.stop("log write failed")  # once more, and checked: it is idempotent
+            raise LogLostError(
+                f"log write failed in {run_dir}: {_why(e)}",
+                sf.state.value, sf.reason, getattr(loop, "_signal", None), None, run_dir,
+            ) from None  # fmt: skip
         s = summary.compute(
             result,
             path,
@@ -121,15 +192,49 @@ def execute(
             rate_hz=1e9 / result.period_ns,  # with sync = camera: the camera's rate
             ideal_time_s=follower.ideal_time_s(),
         )
-        log.write_summary(s)
-        log.event(f"end: {result.state.value}" + (f" ({result.reason})" if result.reason else ""))
+        try:
+            log.write_summary(s)
+            log.event(
+                f"end: {result.state.value}" + (f" ({result.reason})" if result.reason else "")
+            )
+        except (LogWriteError, OSError) as e:
+            raise LogLostError(
+                f"summary not written in {run_dir}: {_why(e)}",
+                result.state.value, result.reason, result.signal, s, run_dir,
+            ) from None  # fmt: skip
     finally:
-        log.close()
-    plots.write_all(result, path, run_dir, 1e9 / result.period_ns)
+        try:
+            log.close()
+        except OSError:
+            pass
+    try:
+        plots.write_all(result, path, run_dir, 1e9 / result.period_ns)
+    except (LogWriteError, OSError) as e:
+        raise LogLostError(
+            f"plots not written in {run_dir}: {_why(e)}",
+            result.state.value, result.reason, result.signal, s, run_dir,
+        ) from None  # fmt: skip
     return s, run_dir, result
 
 
+def check_replay(cfg: BenchConfig) -> None:
+    """A replayed video must exist before any device is opened (bad input, exit 2)."""
+    if cfg.run.backend != "bench" or cfg.camera.backend != "opencv":
+        return
+    from hal.backends.opencv_camera import is_device
+
+    src = cfg.camera.opencv.source
+    if is_device(src):
+        return
+    p = Path(src)
+    if not p.is_file():
+        what = "is a directory" if p.is_dir() else "not found"
+        raise ConfigError(f"camera.opencv.source: replay video {what}: {p}")
+
+
 def run_from_args(args) -> int:
+    """`run`: the whole run from the command line; returns its exit code
+    (firmware_host.exit_codes) after printing the summary and the final line."""
     sets = list(args.set)
     if args.calibration:
         from firmware_host.calibration import calibration_overrides, read_calibration
@@ -145,10 +250,21 @@ def run_from_args(args) -> int:
         name=args.name,
     )
     get_path(args.path, cfg)  # refuse a bad path before anything starts
-    s, run_dir, result = execute(cfg, args.path, args.out)
+    try:
+        s, run_dir, result = execute(cfg, args.path, args.out)
+    except LogLostError as e:
+        if e.summary is not None:  # what could not be written is printed
+            print(summary.one_line(e.summary))
+        code = exit_codes.for_run(e.state, reason=e.reason, signal=e.signal)
+        if code is ExitCode.COMPLETED:
+            code = ExitCode.FAULT  # the run's record is incomplete: not a clean end
+        print(f"run folder: {e.run_dir} (incomplete)")
+        print(exit_codes.final_line(code, f"{e} (state {e.state})"), file=sys.stderr)
+        return int(code)
     print(summary.one_line(s))
     print(f"run folder: {run_dir}")
-    if result.state.value == "SAFE":
-        print(f"ended SAFE: {result.reason}")
-        return 1
-    return 0
+    code = exit_codes.for_run(result.state.value, reason=result.reason, signal=result.signal)
+    detail = result.reason or ("path completed" if result.completed else result.state.value)
+    line = exit_codes.final_line(code, detail)
+    print(line, file=sys.stderr if code is ExitCode.NOT_ZERO else sys.stdout)
+    return int(code)

@@ -33,6 +33,13 @@ from servo.svg_path import SubPath, parse_d, parse_transform
 
 DEFAULT_SVG_SIZE_MM = 40.0
 FLATTEN_STEP_MM = 0.25
+# A path the servo follows has a few thousand points (a 40 mm letter at 0.25 mm: ~1000); a
+# file that flattens to more is refused before its points are made (a 490 kB SVG once made
+# 1.77 GB of them).
+MAX_PATH_POINTS = 200_000
+# |coordinate| beyond this (user units or mm) is no drawing: 1e300 makes zero-length pieces
+# out of real ones (1e300 + 1 == 1e300) and 1e999 reads as inf.
+MAX_COORD = 1e9
 SVG_SCALES = ("fit", "mm")
 _SKIP = {"defs", "clipPath", "mask", "symbol", "marker", "pattern", "metadata"}
 
@@ -75,6 +82,12 @@ def load_csv_path(file: str | os.PathLike, name: str | None = None) -> Path:
             raise ValueError(f"{f}:{no}: expected two numbers x_mm,y_mm, got {len(vals)}")
         if not all(math.isfinite(v) for v in vals):
             raise ValueError(f"{f}:{no}: point {raw.strip()!r} is not finite")
+        if max(abs(vals[0]), abs(vals[1])) > MAX_COORD:
+            raise ValueError(
+                f"{f}:{no}: point {raw.strip()!r} is beyond +-{MAX_COORD:g} mm (not a drawing)"
+            )
+        if len(pts) >= MAX_PATH_POINTS:
+            raise ValueError(f"{f}: more than {MAX_PATH_POINTS} points (the most a path may have)")
         if pts and (vals[0], vals[1]) == pts[-1]:
             raise ValueError(
                 f"{f}:{no}: repeats the point of line {lines[-1]} {pts[-1]} (a zero-length segment)"
@@ -98,21 +111,45 @@ def _is_number(text: str) -> bool:
 # -- SVG ------------------------------------------------------------------------------------
 
 
-def _collect(node: ET.Element, m: np.ndarray, out: list[SubPath]) -> None:
-    tag = _local(node.tag)
-    if tag in _SKIP:
-        return
-    m = m @ parse_transform(node.get("transform"))
-    if tag == "path" and node.get("d"):
-        ident = node.get("id")
-        try:
-            subs = parse_d(node.get("d", ""))
-        except ValueError as e:
+def _collect(root: ET.Element, m0: np.ndarray, out: list[SubPath]) -> None:
+    """Every <path> under root in document order, its transforms applied. A walk with its
+    own stack, not recursion: a file may nest groups thousands deep."""
+    stack: list[tuple[ET.Element, np.ndarray]] = [(root, m0)]
+    n_pieces = 0
+    while stack:
+        node, m = stack.pop()
+        tag = _local(node.tag)
+        if tag in _SKIP:
+            continue
+        m = m @ parse_transform(node.get("transform"))
+        if tag == "path" and node.get("d"):
+            ident = node.get("id")
             where = f"<path id={ident!r}>" if ident else "<path>"
-            raise ValueError(f"{where}: {e}") from None
-        out += [s.transformed(m) for s in subs]
-    for child in node:
-        _collect(child, m, out)
+            try:
+                subs = [s.transformed(m) for s in parse_d(node.get("d", ""))]
+            except ValueError as e:
+                raise ValueError(f"{where}: {e}") from None
+            for sp in subs:
+                _check_coords(sp, where)
+                n_pieces += 1 + len(sp.pieces)
+            if n_pieces > MAX_PATH_POINTS:
+                raise ValueError(
+                    f"more than {MAX_PATH_POINTS} path pieces (the most a path may have)"
+                )
+            out += subs
+        stack.extend((child, m) for child in reversed(node))
+
+
+def _check_coords(sp: SubPath, where: str) -> None:
+    """Every point finite and within +-MAX_COORD (after transforms), or a readable error."""
+    for pc in [("M", sp.start), *sp.pieces]:
+        for x, y in pc[1:]:
+            if not (abs(x) <= MAX_COORD and abs(y) <= MAX_COORD):  # NaN fails too
+                v = x if not abs(x) <= MAX_COORD else y
+                raise ValueError(
+                    f"{where}: coordinate {v:g} is beyond +-{MAX_COORD:g} user units "
+                    "(not a drawing)"
+                )
 
 
 def _bezier(p0, c1, c2, p1, n: int, endpoint: bool = True) -> np.ndarray:
@@ -128,6 +165,7 @@ def _flatten(subs: list[SubPath], step: float | None, k: float = 1.0) -> list[np
     """Each subpath as an (M, 2) polyline. step None: a coarse 16 points per curve (for the
     bounding box); else curves in pieces of at most `step` after scaling by k."""
     out = []
+    total = 0
     for si, s in enumerate(subs, start=1):
         pts = [np.asarray([s.start], dtype=float)]
         cur = s.start
@@ -142,7 +180,14 @@ def _flatten(subs: list[SubPath], step: float | None, k: float = 1.0) -> list[np
             else:
                 poly = math.dist(cur, pc[1]) + math.dist(pc[1], pc[2]) + math.dist(pc[2], pc[3])
                 n = 16 if step is None else max(2, math.ceil(k * poly / step))
+                total += n
+                if step is not None and total > MAX_PATH_POINTS:  # before they are made
+                    raise ValueError(
+                        f"flattens to more than {MAX_PATH_POINTS} points at {step:g} mm "
+                        "per segment (the most a path may have)"
+                    )
                 pts.append(_bezier(cur, *pc[1:], n))
+            total += 1
             cur = pc[-1]
         out.append(np.vstack(pts))
     return out

@@ -23,3 +23,25 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "hardware" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture(autouse=True)
+def _sim_coils_confirm_zero(monkeypatch):
+    """Bridge until SimCoilDriver.safe() returns its own hal.ZeroReport (backends branch):
+    firmware_host.safety treats a driver that returns None as "no confirmation" (NOT_ZERO),
+    so here the simulated driver confirms from its own state after the zero (nothing active,
+    nothing pending, disarmed). A driver that already returns a ZeroReport is passed through
+    unchanged, so this fixture becomes a no-op (and can be deleted) once that lands."""
+    from hal import ZeroReport
+    from sim_hal.coil_driver import SimCoilDriver
+
+    real_safe = SimCoilDriver.safe
+
+    def safe(self):
+        r = real_safe(self)
+        if isinstance(r, ZeroReport):
+            return r
+        at_zero = not self.is_armed and not self._pending and self.active.is_zero
+        return ZeroReport(at_zero, "simulated outputs at zero" if at_zero else "sim not zero")
+
+    monkeypatch.setattr(SimCoilDriver, "safe", safe)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hal import SinusoidSet
+from hal import SinusoidSet, ZeroReport
 
 
 class FakeClock:
@@ -44,9 +44,10 @@ class RecordingCoils:
             raise OSError("amplifier fault")
         self.writes.append((currents, t_apply_ns))
 
-    def safe(self) -> None:
+    def safe(self) -> ZeroReport:
         self.calls.append("safe")
         self.armed = False
+        return ZeroReport(True, "fake driver: outputs recorded at zero")
 
     def close(self) -> None:
         self.safe()
