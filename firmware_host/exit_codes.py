@@ -64,6 +64,8 @@ def for_run(
 def final_line(code: ExitCode, detail: str | None = None) -> str:
     """The run's last line, saying in words how it ended: 'exit 1: fault (...): <detail>'."""
     text = f"exit {int(code)}: {MEANING[code]}"
+    if detail and detail.startswith("COILS NOT CONFIRMED ZERO: "):
+        detail = detail.removeprefix("COILS NOT CONFIRMED ZERO: ")  # said once is enough
     return f"{text}: {detail}" if detail else text
 
 

@@ -232,6 +232,18 @@ def check_replay(cfg: BenchConfig) -> None:
         raise ConfigError(f"camera.opencv.source: replay video {what}: {p}")
 
 
+def _stop_why(run_dir: Path) -> str | None:
+    """Why a run was STOPPED, as events.log says ('path completed', 'duration 5.0 s ...')."""
+    try:
+        lines = (run_dir / "events.log").read_text().splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        if "-> STOPPED: " in line:
+            return line.split("-> STOPPED: ", 1)[1]
+    return None
+
+
 def run_from_args(args) -> int:
     """`run`: the whole run from the command line; returns its exit code
     (firmware_host.exit_codes) after printing the summary and the final line."""
@@ -264,7 +276,7 @@ def run_from_args(args) -> int:
     print(summary.one_line(s))
     print(f"run folder: {run_dir}")
     code = exit_codes.for_run(result.state.value, reason=result.reason, signal=result.signal)
-    detail = result.reason or ("path completed" if result.completed else result.state.value)
+    detail = result.reason or _stop_why(run_dir) or result.state.value
     line = exit_codes.final_line(code, detail)
     print(line, file=sys.stderr if code is ExitCode.NOT_ZERO else sys.stdout)
     return int(code)

@@ -32,7 +32,7 @@ import signal
 import numpy as np
 
 from hal.messages import Frame, SinusoidSet
-from hal.protocols import Camera, Clock, CoilDriver
+from hal.protocols import Camera, Clock, CoilDriver, ZeroReport
 
 
 class Trigger:
@@ -178,8 +178,8 @@ class FaultyCoils:
         sense = getattr(self.coils, "measured_amp_a", None)
         return None if sense is None else sense()
 
-    def safe(self) -> None:
-        self.coils.safe()
+    def safe(self) -> ZeroReport | None:
+        return self.coils.safe()  # the wrapped driver's confirmation, unchanged
 
     def close(self) -> None:
         self.coils.close()

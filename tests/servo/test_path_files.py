@@ -125,3 +125,20 @@ def test_a_user_path_outside_the_dish_is_refused_by_check_inside(tmp_path):
     p = make_path(str(f))
     with pytest.raises(ValueError, match=r"'big'.*outside the allowed radius 48 mm"):
         p.check_inside(48.0)
+
+
+def _nested_svg(depth: int) -> str:
+    return (
+        '<svg xmlns="http://www.w3.org/2000/svg">'
+        + "<g>" * depth
+        + '<path d="M 0 0 L 10 0 L 10 10"/>'
+        + "</g>" * depth
+        + "</svg>"
+    )
+
+
+def test_an_svg_nested_3000_groups_deep_is_read_without_recursion(tmp_path):
+    f = tmp_path / "deep.svg"
+    f.write_text(_nested_svg(3000))
+    p = load_svg_path(f)
+    assert p.length_mm > 40.0  # the 10 x 10 corner scaled to 40 mm: two 40 mm legs
