@@ -126,10 +126,13 @@ def _collect(root: ET.Element, m0: np.ndarray, out: list[SubPath]) -> None:
             ident = node.get("id")
             where = f"<path id={ident!r}>" if ident else "<path>"
             try:
-                subs = [s.transformed(m) for s in parse_d(node.get("d", ""))]
+                raw = parse_d(node.get("d", ""))
             except ValueError as e:
                 raise ValueError(f"{where}: {e}") from None
-            for sp in subs:
+            for sp in raw:  # as written (inf would make NaN in the transform) ...
+                _check_coords(sp, where)
+            subs = [sp.transformed(m) for sp in raw]
+            for sp in subs:  # ... and where the transforms put it
                 _check_coords(sp, where)
                 n_pieces += 1 + len(sp.pieces)
             if n_pieces > MAX_PATH_POINTS:
