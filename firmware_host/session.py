@@ -178,13 +178,18 @@ def execute(
     try:
         try:
             result = loop.run(heading_hint_rad=start[2])
-        except (LogWriteError, OSError) as e:  # the loop zeroed the coils before its flush
+        except (LogWriteError, OSError, KeyboardInterrupt) as e:
+            # the loop zeroed the coils before its flush; zero once more, checked (safe() is
+            # idempotent), so that the exit code still says whether they are confirmed zero
             sf = loop.safety
-            sf.stop("log write failed")  # once more, and checked: it is idempotent
+            if isinstance(e, KeyboardInterrupt):  # a second Ctrl-C in the loop's teardown
+                what, sig = "interrupted again during the teardown", "SIGINT"
+            else:
+                what, sig = f"log write failed: {_why(e)}", getattr(loop, "_signal", None)
+            sf.stop(what)
             raise LogLostError(
-                f"log write failed in {run_dir}: {_why(e)}",
-                sf.state.value, sf.reason, getattr(loop, "_signal", None), None, run_dir,
-            ) from None  # fmt: skip
+                f"{what} ({run_dir})", sf.state.value, sf.reason, sig, None, run_dir
+            ) from None
         s = summary.compute(
             result,
             path,
@@ -221,7 +226,7 @@ def check_replay(cfg: BenchConfig) -> None:
     """A replayed video must exist before any device is opened (bad input, exit 2)."""
     if cfg.run.backend != "bench" or cfg.camera.backend != "opencv":
         return
-    from hal.backends.opencv_camera import is_device
+    from hal.backends.opencv_camera import OpenCVUnavailable, is_device, probe_video
 
     src = cfg.camera.opencv.source
     if is_device(src):
@@ -230,6 +235,12 @@ def check_replay(cfg: BenchConfig) -> None:
     if not p.is_file():
         what = "is a directory" if p.is_dir() else "not found"
         raise ConfigError(f"camera.opencv.source: replay video {what}: {p}")
+    try:
+        wrong = probe_video(cfg.camera.opencv)
+    except OpenCVUnavailable as e:
+        raise ConfigError(str(e)) from None
+    if wrong is not None:
+        raise ConfigError(wrong)
 
 
 def _stop_why(run_dir: Path) -> str | None:

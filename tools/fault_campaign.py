@@ -343,7 +343,7 @@ def disk_full(config: str, out: Path) -> Row:
     row.traceback = "yes" if "Traceback" in err else "no"
     last = err.strip().splitlines()[-1] if err.strip() else ""
     row.state = last.rsplit("(state ", 1)[1].rstrip(")") if "(state " in last else "?"
-    row.zero_confirmed = "NO" if code == int(ExitCode.NOT_ZERO) else "yes"
+    row.zero_confirmed = "NO" if "NOT CONFIRMED" in err or row.state == "NOT_ZERO" else "yes"
     row.note += f"; {last[:70]}"
     return row
 
@@ -408,7 +408,7 @@ def double_sigint(config: str, out: Path) -> Row:
         state=state,
         exit_code=str(proc.returncode),
         traceback="yes" if "Traceback" in stderr else "no",
-        zero_confirmed="NO" if proc.returncode == int(ExitCode.NOT_ZERO) else "yes",
+        zero_confirmed="NO" if state == "NOT_ZERO" or "NOT CONFIRMED" in stderr else "yes",
         note=f"summary {'kept' if kept else 'LOST'}, {rows} rows"
         + ("" if started else "; never reached RUNNING"),
     )
@@ -461,7 +461,6 @@ def sigkill_emulator(watchdog_ms: int = 500) -> Row:
 
 
 NOT_RUN = {
-    "corrupt replay": "not run: needs the replay checks of section 5 (frame N unreadable)",
     "NI underflow + failed static zero": "not run: needs NiDaqCoilDriver.safe() -> ZeroReport "
     "and the underflow / -200217 cases in tests/hal/backends/fake_daqmx.py (backends branch)",
 }

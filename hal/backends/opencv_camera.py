@@ -91,6 +91,31 @@ class OpenCVStats:
     last_error: str | None = None
 
 
+def replay_size_error(p: OpenCVCameraParams, size_px: tuple[int, int]) -> str:
+    return (
+        f"replay video {p.source} is {size_px[0]} x {size_px[1]} px, the config says "
+        f"camera.opencv.width_px x height_px = {p.width_px} x {p.height_px}"
+    )
+
+
+def probe_video(p: OpenCVCameraParams) -> str | None:
+    """Before any device is opened: what is wrong with the replay file p.source (it cannot
+    be opened, or its frame size differs from the configured width_px x height_px), or
+    None. Not RT-safe."""
+    cv2 = _import_cv2()
+    cap = cv2.VideoCapture(p.source, getattr(cv2, _APIS[p.api], cv2.CAP_ANY))
+    try:
+        if not cap.isOpened():
+            return f"OpenCV can not open the replay video {p.source!r}"
+        size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+    finally:
+        cap.release()
+    want = (p.width_px, p.height_px)
+    if any(want) and want != size:
+        return replay_size_error(p, size)
+    return None
+
+
 def timestamps_csv(video: str | Path) -> Path:
     """Where a recording's timestamps are: the video's path with .csv."""
     return Path(video).with_suffix(".csv")
@@ -223,6 +248,9 @@ class OpenCVCamera:
         self.frame_count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         w, h = cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)
         self.size_px = (int(w), int(h))
+        want = (p.width_px, p.height_px)
+        if any(want) and want != self.size_px:
+            raise OpenCVCameraError(replay_size_error(p, self.size_px))
         if p.mono and self._gray_stream(cv2):
             # The stream is gray already: skip the BGR round trip (0.3 ms instead of 2 ms per
             # 1280 x 1024 frame for a Y800 recording).
@@ -260,6 +288,16 @@ class OpenCVCamera:
         w, h = self.size_px
         return bool(ok) and img.dtype == np.uint8 and img.shape == (h, w)
 
+    def _cut_short(self) -> None:
+        """The decoder gave up before the last frame the file (or its CSV) promises: a
+        truncated or corrupt recording, said as such (not as a camera timeout later)."""
+        self.finished = True
+        n, k = len(self._rel_ns), self._next
+        raise OpenCVCameraError(
+            f"replay ended at frame {k} of {n}: frame {k} unreadable "
+            f"({self.params.source} is truncated or corrupt)"
+        )
+
     def _decode(self) -> np.ndarray | None:
         ok, img = self._cap.read()
         if not ok:
@@ -291,14 +329,12 @@ class OpenCVCamera:
             return None
         while self._next < k:  # frames the loop was too slow for
             if not self._cap.grab():
-                self.finished = True
-                return None
+                self._cut_short()
             self._next += 1
             self.stats.skipped += 1
         img = self._decode()
         if img is None:
-            self.finished = True
-            return None
+            self._cut_short()
         if self._next >= n:
             self.finished = True
         return Frame(img, t_ns, int(self._seq[k]))

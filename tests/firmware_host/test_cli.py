@@ -223,3 +223,23 @@ def test_each_outcome_has_its_exit_code_and_a_final_line_in_words(
         assert "(after coil driver error: OSError" in last  # what led to it is kept
     else:
         assert "NOT_ZERO" not in events
+
+
+@pytest.mark.parametrize("what", ["missing", "wrong size"])
+def test_a_bad_replay_video_fails_before_any_device_is_opened(tmp_path, capsys, monkeypatch, what):
+    import cv2
+    import numpy as np
+
+    video = tmp_path / "rec.avi"
+    if what == "wrong size":
+        w = cv2.VideoWriter(
+            str(video), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"Y800"), 25.0, (64, 48), False
+        )
+        w.write(np.zeros((48, 64), np.uint8))
+        w.release()
+    sets = ["camera.backend=opencv", f'camera.opencv.source="{video}"']
+    sets += ["camera.opencv.width_px=1280", "camera.opencv.height_px=1024"]
+    argv = ["--config", "configs/bench.example.toml", "--path", "O"]
+    argv += [a for s in sets for a in ("--set", s)]
+    err = _bad(tmp_path, capsys, argv, monkeypatch)
+    assert ("replay video not found" if what == "missing" else "is 64 x 48 px") in err

@@ -433,3 +433,45 @@ def test_live_camera_refuses_a_mode_it_does_not_have(monkeypatch):
     with pytest.raises(OpenCVCameraError, match="gives 640 x 480"):
         cam.open()
     assert _FakeCapture.last.released
+
+
+# ---- replay: a recording that is cut short or the wrong size (issue 11, section 5) -------------
+
+
+def test_a_truncated_replay_says_at_which_frame_it_ended_not_a_camera_timeout(tmp_path):
+    clip = _clip(tmp_path / "clip.avi", n=20)
+    data = clip.read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: int(len(data) * 0.6)])  # the recorder was killed mid-file
+    cam = OpenCVCamera(OpenCVCameraParams(source=str(cut), replay="fast"), VirtualClock())
+    cam.open()
+    assert cam.frame_count == 20  # the header still promises 20
+    got = 0
+    with pytest.raises(OpenCVCameraError) as e:
+        while cam.read() is not None:
+            got += 1
+    assert 0 < got < 20 and cam.finished
+    assert f"replay ended at frame {got} of 20" in str(e.value)
+    assert f"frame {got} unreadable" in str(e.value) and "cut.avi" in str(e.value)
+    cam.close()
+
+
+def test_a_complete_replay_ends_quietly(tmp_path):
+    clip = _clip(tmp_path / "clip.avi", n=5)
+    cam = OpenCVCamera(OpenCVCameraParams(source=str(clip), replay="fast"), VirtualClock())
+    cam.open()
+    assert [cam.read() is not None for _ in range(6)] == [True] * 5 + [False]
+    assert cam.finished
+    cam.close()
+
+
+def test_a_replay_whose_size_differs_from_the_config_is_refused_before_and_at_open(tmp_path):
+    from hal.backends.opencv_camera import probe_video
+
+    clip = _clip(tmp_path / "clip.avi", n=3)  # 64 x 48
+    p = OpenCVCameraParams(source=str(clip), width_px=1280, height_px=1024)
+    msg = probe_video(p)
+    assert msg is not None and "is 64 x 48 px" in msg and "1280 x 1024" in msg
+    with pytest.raises(OpenCVCameraError, match="is 64 x 48 px"):
+        OpenCVCamera(p, VirtualClock()).open()
+    assert probe_video(OpenCVCameraParams(source=str(clip), width_px=64, height_px=48)) is None
