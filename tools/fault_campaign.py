@@ -150,6 +150,15 @@ def _capture(fn: Callable[[], object]) -> tuple[object, str, str]:
     return result, out.getvalue(), err.getvalue()
 
 
+def _note(reason: str | None, limit: int = 100) -> str:
+    """The cause in a reason, cut to a table cell: a NOT_ZERO reason keeps what led to it."""
+    r = reason or ""
+    if r.startswith("COILS NOT CONFIRMED ZERO") and "(after " in r:
+        head, cause = r.split(" (after ", 1)
+        r = f"{cause.removesuffix(')')} -> {head}"
+    return r if len(r) <= limit else r[: limit - 3] + "..."
+
+
 def _csv_rows(path: Path) -> int:
     try:
         with open(path, newline="") as f:
@@ -213,7 +222,7 @@ def sim_fault(name: str, config: str, out: Path) -> Row:
     row.rows_lost = str(result.ticks.n - _csv_rows(run_dir / "ticks.csv"))
     code = exit_codes.for_run(row.state, reason=result.reason, signal=result.signal)
     row.exit_code = str(int(code))
-    row.note = (result.reason or "")[:80]
+    row.note = _note(result.reason)
     return row
 
 
@@ -277,7 +286,7 @@ def amp_fault(kind: str) -> Row:
             row.zero_confirmed = coils.confirmed()
             code = exit_codes.for_run(sf.state.value, reason=sf.reason)
             row.exit_code = str(int(code))
-            row.note = (sf.reason or "stayed RUNNING: the driver resynchronised")[:80]
+            row.note = _note(sf.reason or "stayed RUNNING: the driver resynchronised")
 
     _, _, err = _capture(go)
     row.traceback = "yes" if "Traceback" in err else "no"
@@ -457,6 +466,72 @@ def sigkill_emulator(watchdog_ms: int = 500) -> Row:
     return row
 
 
+# ---- a corrupt replay through the whole loop --------------------------------------------------
+
+
+def _with_devices(cfg, out: Path, wrap) -> tuple[object, str, dict]:
+    """session.execute with the simulated devices passed through wrap(dev, made)."""
+    made: dict[str, object] = {}
+    real_build = session.build_devices
+
+    def build(c, start):
+        return wrap(real_build(c, start), made)
+
+    with (
+        _patched(session, "build_devices", build),
+        _patched(session.plots, "write_all", lambda *a, **k: None),
+    ):
+        res, _, err = _capture(lambda: session.execute(cfg, "O", out))
+    return res, err, made
+
+
+def corrupt_replay(config: str, out: Path) -> Row:
+    """Record 1 s of the simulated camera (FFV1 + its CSV), cut the video to 60 %, replay
+    it through the loop (simulated coils): the run must end at the cut, saying so."""
+    from hal.backends.opencv_camera import OpenCVCamera, OpenCVCameraParams
+    from hal.backends.recording import FrameRecorder, RecordingCamera
+
+    row = Row("corrupt replay")
+    stem = out / "replay" / "rec"
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    cfg = session.resolve_config(config, ["run.duration_s=1.0", *WIDE])
+
+    def record(dev, made):
+        dev.camera = RecordingCamera(dev.camera, FrameRecorder(stem, 100.0, codec="ffv1"))
+        return dev
+
+    res, err, _ = _with_devices(cfg, out / "replay", record)
+    video = stem.with_suffix(".avi")
+    if res is None or not video.is_file():
+        row.traceback = "yes" if "Traceback" in err else "no"
+        row.note = "recording failed: " + (err.strip().splitlines() or ["?"])[-1][:60]
+        return row
+    data = video.read_bytes()
+    video.write_bytes(data[: int(len(data) * 0.6)])
+
+    def replay(dev, made):
+        cam = OpenCVCamera(OpenCVCameraParams(source=str(video)), dev.clock)
+        dev.camera = made["camera"] = cam
+        dev.truth = dev.frame_truth = None  # the simulated world did not draw these frames
+        dev.coils = made["coils"] = ReportingCoils(dev.coils)
+        return dev
+
+    cfg2 = session.resolve_config(config, ["run.duration_s=2.0", *WIDE])
+    res, err, made = _with_devices(cfg2, out / "replay", replay)
+    row.traceback = "yes" if "Traceback" in err else "no"
+    if res is None:
+        row.note = (err.strip().splitlines() or ["no result"])[-1][:80]
+        return row
+    _, run_dir, result = res
+    row.state = result.state.value
+    row.zero_confirmed = made["coils"].confirmed()
+    row.rows_lost = str(result.ticks.n - _csv_rows(run_dir / "ticks.csv"))
+    row.exit_code = str(int(exit_codes.for_run(row.state, reason=result.reason)))
+    row.ticks_to_zero = "0" if "replay ended" in (result.reason or "") else "?"
+    row.note = _note(result.reason)
+    return row
+
+
 # ---- the campaign -------------------------------------------------------------------------
 
 
@@ -478,6 +553,7 @@ def run(config: str, out: str | Path, *, quick: bool = False) -> list[Row]:
     rows.append(disk_full(config, out))
     rows.append(unwritable_out(config, out))
     if not quick:
+        rows.append(corrupt_replay(config, out))
         rows.append(double_sigint(config, out))
         rows.append(sigkill_emulator())
     rows += [Row(k, note=v) for k, v in NOT_RUN.items()]
