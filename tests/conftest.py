@@ -25,23 +25,12 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip)
 
 
-@pytest.fixture(autouse=True)
-def _sim_coils_confirm_zero(monkeypatch):
+@pytest.fixture(autouse=True, scope="session")
+def _sim_coils_confirm_zero():
     """Bridge until SimCoilDriver.safe() returns its own hal.ZeroReport (backends branch):
-    firmware_host.safety treats a driver that returns None as "no confirmation" (NOT_ZERO),
-    so here the simulated driver confirms from its own state after the zero (nothing active,
-    nothing pending, disarmed). A driver that already returns a ZeroReport is passed through
-    unchanged, so this fixture becomes a no-op (and can be deleted) once that lands."""
-    from hal import ZeroReport
-    from sim_hal.coil_driver import SimCoilDriver
+    see tests/sim_confirm.py. Session scope: before any module-scoped run fixture."""
+    from tests.sim_confirm import install
 
-    real_safe = SimCoilDriver.safe
-
-    def safe(self):
-        r = real_safe(self)
-        if isinstance(r, ZeroReport):
-            return r
-        at_zero = not self.is_armed and not self._pending and self.active.is_zero
-        return ZeroReport(at_zero, "simulated outputs at zero" if at_zero else "sim not zero")
-
-    monkeypatch.setattr(SimCoilDriver, "safe", safe)
+    undo = install()
+    yield
+    undo()

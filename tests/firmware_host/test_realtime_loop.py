@@ -163,6 +163,8 @@ def test_sigint_zeroes_the_coils_flushes_the_log_and_exits_non_zero(tmp_path):
         import signal, sys
         from firmware_host import cli, session
         from sim_hal.faults import FaultyCamera, Trigger
+        from tests.sim_confirm import install
+        install()
         build = session.build_devices
         def with_signal(cfg, start):
             dev = build(cfg, start)
@@ -178,8 +180,8 @@ def test_sigint_zeroes_the_coils_flushes_the_log_and_exits_non_zero(tmp_path):
     p = subprocess.run(
         [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
-    assert p.returncode == 1, p.stderr
-    assert "ended SAFE: signal SIGINT" in p.stdout
+    assert p.returncode == 3, p.stderr  # an operator's stop (firmware_host.exit_codes)
+    assert "exit 3: operator stop (coils at zero): signal SIGINT" in p.stdout
     (run_dir,) = tmp_path.iterdir()
     lines = (run_dir / "ticks.csv").read_text().splitlines()
     header = lines[0].split(",")
