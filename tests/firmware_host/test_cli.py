@@ -243,3 +243,20 @@ def test_a_bad_replay_video_fails_before_any_device_is_opened(tmp_path, capsys, 
     argv += [a for s in sets for a in ("--set", s)]
     err = _bad(tmp_path, capsys, argv, monkeypatch)
     assert ("replay video not found" if what == "missing" else "is 64 x 48 px") in err
+
+
+@pytest.mark.parametrize(
+    "state, reason, signal, code",
+    [
+        ("STOPPED", None, None, 0),
+        ("SAFE", "camera timeout", None, 1),
+        ("SAFE", "signal SIGINT", "SIGINT", 3),
+        ("SAFE", "operator e-stop", None, 3),
+        ("NOT_ZERO", "COILS NOT CONFIRMED ZERO: x (after signal SIGTERM)", "SIGTERM", 4),
+        ("NOT_ZERO", "COILS NOT CONFIRMED ZERO: x", None, 4),
+    ],
+)
+def test_not_zero_takes_precedence_then_an_operator_stop_then_a_fault(state, reason, signal, code):
+    from firmware_host.exit_codes import for_run
+
+    assert for_run(state, reason=reason, signal=signal) == code

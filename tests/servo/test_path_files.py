@@ -142,3 +142,11 @@ def test_an_svg_nested_3000_groups_deep_is_read_without_recursion(tmp_path):
     f.write_text(_nested_svg(3000))
     p = load_svg_path(f)
     assert p.length_mm > 40.0  # the 10 x 10 corner scaled to 40 mm: two 40 mm legs
+
+
+@pytest.mark.parametrize("point", ["1e300,0", "0,-1e999"])
+def test_a_csv_point_beyond_any_drawing_is_named_readably(tmp_path, point):
+    f = tmp_path / "far.csv"
+    f.write_text(f"0,0\n1,0\n{point}\n")
+    with pytest.raises(ValueError, match=r"far.csv:3: point .* (beyond|not finite)"):
+        load_path(f)
