@@ -190,7 +190,8 @@ class FrameRing:
         if n_slots < 2:
             raise ValueError(f"frame ring: need at least 2 slots, got {n_slots}")
         capacity = int(np.prod(shape))
-        block = shm.create((_HDR_WORDS + n_slots * _F_WORDS) * 8 + n_slots * capacity, "swimmer-frm")
+        size = (_HDR_WORDS + n_slots * _F_WORDS) * 8 + n_slots * capacity
+        block = shm.create(size, "swimmer-frm")
         hdr = _u64(block.buf, 0, _HDR_WORDS)
         hdr[_H_MAGIC], hdr[_H_SLOTS], hdr[_H_WIDTH] = _MAGIC_FRAMES, n_slots, capacity
         hdr.release()

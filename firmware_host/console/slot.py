@@ -60,9 +60,7 @@ class CommandSlot:
         self._name = buf[_NAME_OFF : _NAME_OFF + 32]
         self._points = np.ndarray((MAX_POINTS, 2), np.float64, buffer=buf, offset=_POINTS_OFF)
         self._ack_count = _words(buf, _ACK_HDR_OFF, 1)
-        self._acks = [
-            _words(buf, _ACKS_OFF + j * _ACK_ENTRY, _ACK_WORDS) for j in range(ACK_SLOTS)
-        ]
+        self._acks = [_words(buf, _ACKS_OFF + j * _ACK_ENTRY, _ACK_WORDS) for j in range(ACK_SLOTS)]
         self._ack_msg = [
             buf[_ACKS_OFF + j * _ACK_ENTRY + _ACK_WORDS * 8 : _ACKS_OFF + (j + 1) * _ACK_ENTRY]
             for j in range(ACK_SLOTS)
