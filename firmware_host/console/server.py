@@ -10,7 +10,8 @@ The process reads the loop only through the rings and writes to it only through 
 slot (ring.py, slot.py). It ignores SIGINT (the loop process owns shutdown and ends this one
 with SIGTERM), and exits by itself if the loop process goes away.
 
-    python -m firmware_host.console.server SPEC.json     (app.py writes SPEC and starts it)
+    python -m firmware_host.console.server -     (app.py starts it and writes the spec, a
+                                                  line of JSON, to its stdin)
 """
 
 from __future__ import annotations
@@ -496,7 +497,8 @@ def main(argv: list[str] | None = None) -> int:
     import os
 
     argv = sys.argv[1:] if argv is None else argv
-    spec = ServerSpec(**json.loads(Path(argv[0]).read_text()))
+    text = sys.stdin.readline() if argv[0] == "-" else Path(argv[0]).read_text()
+    spec = ServerSpec(**json.loads(text))
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop process's to handle
     parent = os.getppid()
 

@@ -1,0 +1,92 @@
+"""The console's two processes: the loop's end (ConsoleLink) starts the real server process,
+talks to it through shared memory, and takes it down with the blocks."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import time
+
+import aiohttp
+import numpy as np
+import pytest
+
+from firmware_host.commands import Ack, Kind
+from firmware_host.console.app import ConsoleLink
+from firmware_host.console.validate import Limits
+from firmware_host.ticklog import IDX, N_FIELDS
+
+T = 10.0  # s: the longest wait for anything
+
+
+@pytest.fixture
+def link(tmp_path):
+    lk = ConsoleLink(Limits(), (64, 80), frame_every=1, out_dir=tmp_path, port=0)
+    lk.start()
+    yield lk
+    lk.close()
+
+
+def _origin(url: str) -> str:
+    return url.split("/?")[0].rstrip("/")
+
+
+async def _talk(link: ConsoleLink) -> dict:
+    out = {}
+    async with aiohttp.ClientSession() as s:
+        ws = await s.ws_connect(link.url + "ws", headers={"Origin": _origin(link.url)})
+        hello = json.loads((await ws.receive(timeout=T)).data)
+        out["role"] = hello["role"]
+        rec = np.full(N_FIELDS, np.nan)
+        rec[IDX["tick"]], rec[IDX["b_gauss"]] = 3, 55.0
+        link.sink.publish(rec, np.full((64, 80), 128, np.uint8))
+        got_tick = got_frame = False
+        while not (got_tick and got_frame):
+            m = await ws.receive(timeout=T)
+            if m.type == aiohttp.WSMsgType.BINARY:
+                got_frame = True
+            elif json.loads(m.data)["type"] == "tick":
+                out["tick_b"] = json.loads(m.data)["b_gauss"]
+                got_tick = True
+        await ws.send_json({"type": "cmd", "seq": 1, "kind": "ESTOP"})
+        t_end = time.monotonic() + T
+        cmd = None
+        while cmd is None and time.monotonic() < t_end:
+            cmd = link.commands.poll()  # the loop's once-per-tick poll
+            await asyncio.sleep(0.005)
+        out["kind"] = cmd.kind
+        link.commands.ack(Ack(cmd.seq, True, "e-stop: coils at zero", 17))
+        while (d := json.loads((await ws.receive(timeout=T)).data))["type"] != "ack":
+            pass
+        out["ack"] = d
+        await ws.close()
+    return out
+
+
+def test_loop_and_server_processes_talk_through_shared_memory(link):
+    assert link.url.startswith("http://127.0.0.1:")
+    out = asyncio.run(_talk(link))
+    assert out["role"] == "control" and out["tick_b"] == 55.0 and out["kind"] is Kind.ESTOP
+    assert out["ack"] == {"type": "ack", "seq": 1, "ok": True,
+                          "message": "e-stop: coils at zero", "tick": 17}  # fmt: skip
+
+
+def test_server_ignores_sigint_and_close_ends_it_and_unlinks_the_blocks(link):
+    proc = link.proc
+    names = [link.records.name, link.frames.name, link.slot.name]
+    assert all(os.path.exists(f"/dev/shm/{n}") for n in names)
+    proc.send_signal(signal.SIGINT)  # Ctrl-C reaches the whole process group
+
+    async def params():
+        async with aiohttp.ClientSession() as s:
+            async with s.get(link.url + "api/params") as r:
+                return r.status
+
+    assert asyncio.run(params()) == 200  # still serving: the loop process owns shutdown
+    assert proc.poll() is None
+    link.close()
+    assert proc.poll() is not None
+    assert not any(os.path.exists(f"/dev/shm/{n}") for n in names)
+    link.close()  # idempotent
