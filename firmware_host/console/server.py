@@ -132,8 +132,8 @@ class ConsoleServer:
         app.router.add_get("/api/runs", self.api_runs)
         app.router.add_get("/runs", self.runs_page)
         app.router.add_get("/runs/{folder}/{file:.+}", self.run_file)
-        if STATIC_DIR.is_dir():
-            app.router.add_static("/static/", STATIC_DIR)
+        if STATIC_DIR.is_dir():  # the page's files, by the names index.html uses: last
+            app.router.add_static("/", STATIC_DIR)
         app.on_startup.append(self._start_tasks)
         app.on_cleanup.append(self._stop_tasks)
         return app
@@ -166,7 +166,7 @@ class ConsoleServer:
         return web.json_response(self.limits.to_json())
 
     async def api_runs(self, request: web.Request) -> web.Response:
-        return web.json_response(list_runs(self.out_dir))
+        return web.json_response({"runs": list_runs(self.out_dir)})
 
     async def runs_page(self, request: web.Request) -> web.StreamResponse:
         page = STATIC_DIR / "runs.html"

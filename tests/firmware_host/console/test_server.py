@@ -306,7 +306,7 @@ def test_run_history_lists_folders_and_serves_files_only_inside_out(tmp_path):
             (d / "summary.json").write_text(json.dumps({"final_state": "STOPPED"}))
             (tmp_path / "secret.txt").write_text("no")
             os.symlink(tmp_path / "secret.txt", d / "link.txt")
-            runs = await (await b.client.get("/api/runs")).json()
+            runs = (await (await b.client.get("/api/runs")).json())["runs"]
             assert runs[0]["name"] == d.name and runs[0]["final_state"] == "STOPPED"
             assert f"/runs/{d.name}/trajectory.png" in runs[0]["plots"]
             r = await b.client.get(f"/runs/{d.name}/trajectory.png")
