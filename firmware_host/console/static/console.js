@@ -1,0 +1,310 @@
+// The operator console page: wires the websocket (conn.js), the live view (view.js), the
+// plots (plots.js) and manual input (manual.js) to the controls. Protocol:
+// docs/console_protocol.md. The page is a viewer and a source of commands; the safety chain
+// stays in the loop: E-STOP is one message, and the loop zeroes the field by itself when the
+// heartbeat (every 100 ms from here) stops.
+
+import { Connection } from "./conn.js";
+import { ManualInput } from "./manual.js";
+import { Plots } from "./plots.js";
+import { LiveView } from "./view.js";
+
+const HEARTBEAT_MS = 100;
+const MANUAL_INPUT_MS = 50; // >= 20 Hz while manual
+const STATUS_MS = 100; // the status panel is redrawn at 10 Hz, whatever the telemetry rate
+const EVENTS_MAX = 200;
+
+const $ = (id) => document.getElementById(id);
+
+const st = {
+  role: "view",
+  config: {},
+  tick: null,
+  state: "—",
+  reason: null,
+  ticksIn: 0,
+  acks: [],
+  sent: [],
+  heartbeatPaused: false,
+};
+
+// ---------- connection ----------
+
+const conn = new Connection({
+  open: () => setConn(true),
+  close: () => {
+    setConn(false);
+    setRole("view");
+  },
+  hello: (m) => {
+    st.config = m.config || {};
+    setRole(m.role);
+    const c = st.config;
+    if (c.image_w_px && c.image_h_px) view.setImageSize(c.image_w_px, c.image_h_px);
+    manual.configure(c);
+    const sel = $("pathname");
+    sel.innerHTML = "";
+    for (const p of c.paths || ["O", "N", "line", "square", "figure8"]) {
+      const o = document.createElement("option");
+      o.value = p;
+      o.textContent = p;
+      sel.appendChild(o);
+    }
+    logEvent(`connected as ${m.role}`);
+  },
+  tick: (t) => {
+    st.tick = t;
+    st.ticksIn++;
+    view.setTick(t);
+    plots.push(t);
+  },
+  path: (m) => view.setPath(m.points_px),
+  frame: (_seq, _tNs, blob) => {
+    $("viewhint").hidden = true;
+    view.pushFrame(blob);
+  },
+  ack: (m) => {
+    st.acks.push(m);
+    if (st.acks.length > 500) st.acks.splice(0, st.acks.length - 500);
+    if (m.kind === "HEARTBEAT" && m.ok) return;
+    if (m.kind === "MANUAL_INPUT" && m.ok) return;
+    logEvent(`${m.kind} #${m.seq}: ${m.ok ? "ok" : "refused"}${m.message ? ": " + m.message : ""}`, m.ok ? "ok" : "err");
+  },
+  event: (m) => logEvent(m.text),
+});
+
+function send(kind, opts) {
+  const seq = conn.send(kind, opts);
+  if (seq) {
+    st.sent.push({ seq, kind, ms: performance.now() });
+    if (st.sent.length > 500) st.sent.splice(0, st.sent.length - 500);
+  } else if (kind !== "HEARTBEAT" && kind !== "MANUAL_INPUT") {
+    logEvent(`${kind} not sent: not connected`, "err");
+  }
+  return seq;
+}
+
+function setConn(on) {
+  const b = $("conn");
+  b.textContent = on ? "connected" : "disconnected: reconnecting";
+  b.className = `badge ${on ? "on" : "off"}`;
+}
+
+function setRole(role) {
+  st.role = role === "control" ? "control" : "view";
+  const b = $("role");
+  b.textContent = st.role === "control" ? "control" : "view only";
+  b.className = `badge role ${st.role}`;
+  const disabled = st.role !== "control";
+  for (const el of document.querySelectorAll("[data-control]")) el.disabled = disabled;
+  $("estop").disabled = disabled;
+  $("estop").title = disabled ? "view only: another client has control" : "E-STOP: coils to zero (Space or Esc)";
+}
+
+function logEvent(text, cls = "") {
+  const li = document.createElement("li");
+  const now = new Date();
+  li.textContent = `${now.toTimeString().slice(0, 8)} ${text}`;
+  if (cls) li.className = cls;
+  const ol = $("events");
+  ol.prepend(li);
+  while (ol.children.length > EVENTS_MAX) ol.lastChild.remove();
+}
+
+// ---------- live view, plots, manual input ----------
+
+const view = new LiveView($("view"), {
+  onSelectPoint: (u, v) => send("SELECT_POINT", { args: [u, v] }),
+  onSelectBox: (u, v, w, h) => send("SELECT_BOX", { args: [u, v, w, h] }),
+  onDrawPath: (pts) => send("SET_PATH", { name: "drawn", points_px: pts }),
+});
+const plots = new Plots($("plots"));
+const manual = new ManualInput();
+
+$("view").addEventListener("mousemove", (ev) => {
+  const [u, v] = view.toImage(ev);
+  $("cursor").textContent = `${u.toFixed(0)}, ${v.toFixed(0)} px`;
+});
+$("freeze").addEventListener("change", (ev) => {
+  view.frozen = ev.target.checked;
+  $("frozenbadge").hidden = !view.frozen;
+});
+for (const r of document.querySelectorAll("input[name=tool]")) {
+  r.addEventListener("change", () => {
+    view.tool = document.querySelector("input[name=tool]:checked").value;
+  });
+}
+
+// ---------- controls ----------
+
+function estop() {
+  if (st.role !== "control") {
+    logEvent("E-STOP: view only (another client has control)", "err");
+    return;
+  }
+  send("ESTOP");
+}
+$("estop").addEventListener("click", estop);
+$("start").addEventListener("click", () => send("START"));
+$("pause").addEventListener("click", () => send("PAUSE"));
+$("stop").addEventListener("click", () => send("STOP"));
+$("record").addEventListener("change", (ev) => send("RECORD", { args: [ev.target.checked ? 1 : 0] }));
+$("manual").addEventListener("change", (ev) => {
+  manual.keyB = 0; // entering or leaving manual never starts with a field on
+  send("MANUAL", { args: [ev.target.checked ? 1 : 0] });
+});
+$("setpath").addEventListener("click", () => send("SET_PATH", { name: $("pathname").value }));
+$("pathfile").addEventListener("change", async (ev) => {
+  const f = ev.target.files[0];
+  if (!f) return;
+  // the server parses the file as `--path file.csv|.svg` would, by the name's suffix
+  const text = await f.text();
+  send("SET_PATH", { name: f.name, text });
+  ev.target.value = "";
+});
+
+// Re-arm: only from SAFE, only after the reason has been shown and confirmed.
+$("rearm").addEventListener("click", () => {
+  $("rearmreason").textContent = st.reason || "(no reason given)";
+  $("rearmdlg").showModal();
+});
+$("rearmdlg").addEventListener("close", () => {
+  if ($("rearmdlg").returnValue === "rearm") send("REARM");
+});
+
+// Keys. E-STOP on Space and Esc is caught first (capture phase on window), whatever has the
+// focus: a focused button would otherwise take Space as a click, a dialog Esc as "close".
+window.addEventListener(
+  "keydown",
+  (ev) => {
+    if (ev.code === "Space" || ev.key === "Escape") {
+      ev.preventDefault();
+      ev.stopPropagation();
+      if (!ev.repeat) estop();
+      return;
+    }
+    if (isManual() && manual.key(ev, true)) {
+      ev.preventDefault();
+      ev.stopPropagation();
+    }
+  },
+  true,
+);
+window.addEventListener(
+  "keyup",
+  (ev) => {
+    if (ev.code === "Space") ev.preventDefault(); // no click on keyup either
+    if (isManual()) manual.key(ev, false);
+  },
+  true,
+);
+window.addEventListener("blur", () => manual.releaseKeys());
+
+function isManual() {
+  return $("manual").checked;
+}
+
+// ---------- timers ----------
+
+setInterval(() => {
+  if (!st.heartbeatPaused && st.role === "control") send("HEARTBEAT");
+}, HEARTBEAT_MS);
+
+setInterval(() => {
+  const m = manual.sample();
+  $("man_b").textContent = `${m.b.toFixed(1)} G`;
+  $("man_dir").textContent = `${deg(m.dirRad).toFixed(0)} °`;
+  $("man_src").textContent = m.source;
+  $("man_dm").textContent = m.deadMan ? "held" : "released";
+  if (st.heartbeatPaused || st.role !== "control" || !isManual()) return;
+  send("MANUAL_INPUT", { args: [round3(m.b), round3(m.dirRad), m.f, m.deadMan ? 1 : 0] });
+}, MANUAL_INPUT_MS);
+
+let telT0 = performance.now();
+let telN0 = 0;
+let framesN0 = 0;
+setInterval(() => {
+  const now = performance.now();
+  if (now - telT0 >= 1000) {
+    const dt = (now - telT0) / 1000;
+    $("s_tel").textContent = `${((st.ticksIn - telN0) / dt).toFixed(0)} Hz`;
+    $("s_fps").textContent = `${((view.framesShown - framesN0) / dt).toFixed(1)} fps`;
+    telT0 = now;
+    telN0 = st.ticksIn;
+    framesN0 = view.framesShown;
+  }
+  renderStatus(st.tick);
+}, STATUS_MS);
+
+// ---------- status panel ----------
+
+function renderStatus(t) {
+  if (!t) return;
+  st.state = t.state;
+  st.reason = t.reason ?? null;
+  const sb = $("state");
+  sb.textContent = t.state;
+  sb.dataset.state = t.state;
+  $("reason").textContent = t.reason ? `reason: ${t.reason}` : "";
+  $("safepanel").hidden = t.state !== "SAFE";
+  $("safereason").textContent = t.reason || "—";
+  const lost = t.lost === 1 || t.lost === true;
+  $("lost").hidden = !lost;
+  $("recbadge").hidden = !t.recording;
+  if (document.activeElement !== $("record")) $("record").checked = Boolean(t.recording);
+  if (typeof t.manual === "boolean" && document.activeElement !== $("manual")) $("manual").checked = t.manual;
+  $("s_phase").textContent = t.phase ?? "—";
+  $("s_score").textContent = fmt(t.track_score, 2);
+  $("s_b").textContent = fmt(t.b_gauss, 1, "G");
+  $("s_f").textContent = fmt(t.f_hz, 1, "Hz");
+  $("s_dir").textContent = fmt(t.direction_deg, 1, "°");
+  $("s_head").textContent = fmt(t.est_heading_deg, 1, "°");
+  $("s_xt").textContent = fmt(t.cross_track_mm, 2, "mm");
+  $("s_he").textContent = fmt(t.heading_err_deg, 1, "°");
+  for (const a of ["x", "y", "z"]) {
+    $(`i_${a}`).textContent = fmt(t[`i_${a}_amp`], 3);
+    $(`se_${a}`).textContent = fmt(t[`sense_${a}_amp`], 3);
+  }
+  $("s_loop").textContent = fmt(t.loop_hz, 1, "Hz");
+  $("s_tick").textContent = fmt(t.tick_us / 1000, 2, "ms");
+  $("s_miss").textContent = t.deadline_misses ?? "—";
+  $("s_lat").textContent = fmt(t.latency_us / 1000, 1, "ms");
+}
+
+function fmt(x, digits, unit = "") {
+  if (typeof x !== "number" || !Number.isFinite(x)) return "—";
+  return unit ? `${x.toFixed(digits)} ${unit}` : x.toFixed(digits);
+}
+
+function deg(rad) {
+  return (rad * 180) / Math.PI;
+}
+
+function round3(x) {
+  return Math.round(x * 1000) / 1000;
+}
+
+// ---------- test hooks (the browser tests; harmless to an operator) ----------
+
+window.__consoleTest = {
+  // stop every periodic message: what the loop sees when the page hangs or the network drops
+  pauseHeartbeat: () => {
+    st.heartbeatPaused = true;
+  },
+  resumeHeartbeat: () => {
+    st.heartbeatPaused = false;
+  },
+  state: () => ({
+    role: st.role,
+    connected: conn.open,
+    framesShown: view.framesShown,
+    ticksIn: st.ticksIn,
+    tick: st.tick,
+    acks: st.acks.slice(),
+    sent: st.sent.slice(),
+    manual: manual.last,
+  }),
+};
+
+setRole("view");
+conn.connect();
