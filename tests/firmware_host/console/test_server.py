@@ -335,3 +335,18 @@ def test_non_loopback_host_needs_the_token_then_a_cookie(tmp_path):
             await ws.close()
 
     run(go())
+
+
+def test_page_and_its_files_are_served_from_static(tmp_path):
+    async def go():
+        async with Bench(tmp_path) as b:
+            r = await b.client.get("/")
+            assert r.status == 200 and "console.js" in await r.text()
+            r = await b.client.get("/console.js")
+            assert r.status == 200
+            r = await b.client.get("/vendor/uplot/uPlot.iife.min.js")
+            assert r.status == 200
+            r = await b.client.get("/%2E%2E/server.py")  # nothing beside static/
+            assert r.status in (403, 404)
+
+    run(go())
