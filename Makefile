@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean console
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -14,6 +14,10 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(VPY) -m firmware_host run --config configs/sim.toml --path O --out runs/
+
+# The loop and the operator console on the simulated bench: open the URL it prints.
+console: $(STAMP)
+	$(VPY) -m firmware_host console --config configs/sim.toml --port 8080 --out runs/
 
 test: $(STAMP)
 	$(VPY) -m pytest -q

@@ -4,6 +4,7 @@
             [--calibration FILE] [--set section.key=value ...]
     doctor  --config FILE       check every configured device and driver, in plain words
     params  [--config FILE]     every config key with its default, unit and range
+    console --config FILE [--port 8080] [--host H]   the loop and the operator console
 
 Bad input gives one line on stderr naming what is wrong and exit code 2, with nothing
 started. A run that ends SAFE (a fault) exits 1.
@@ -54,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     dp.add_argument("--config", required=True, help="TOML config file (configs/bench.toml)")
     pp = sub.add_parser("params", help="list every config key with unit, default and range")
     pp.add_argument("--config", help="also validate this file")
+    from firmware_host.console.options import add_arguments as console_arguments
+
+    console_arguments(sub.add_parser("console", help="the loop and the operator console"))
     return p
 
 
@@ -74,6 +78,10 @@ def main(argv: list[str] | None = None) -> int:
             rep = doctor(args.config)
             print(rep.text())
             return EXIT_USAGE if rep.unreadable else (EXIT_OK if rep.ok else EXIT_FAULT)
+        if args.cmd == "console":
+            from firmware_host.console.app import run_from_args as console_run
+
+            return console_run(args)
         from firmware_host.session import run_from_args
 
         return run_from_args(args)
