@@ -298,8 +298,9 @@ class ConsoleServer:
             await self.broadcast(self.path_msg)
         if a.ok and cmd.kind is Kind.RECORD:
             self.recording = bool(cmd.args[0])
-        if client in self.clients:
-            await self.answer(client, cseq, a.ok, a.message, a.tick)
+        if client in self.clients:  # t_ns: its arrival here, on loop time (for latency)
+            await _send(client, {"type": "ack", "seq": cseq, "ok": a.ok, "message": a.message,
+                                 "tick": a.tick, "t_ns": cmd.t_ns})  # fmt: skip
 
     def _path_px(self, cmd: Command) -> list:
         if cmd.points_mm is not None:

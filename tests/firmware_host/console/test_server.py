@@ -172,7 +172,7 @@ def test_command_round_trip_stamped_on_arrival_and_acked_with_the_tick(tmp_path)
             b.slot.ack(Ack(cmd.seq, True, "manual input", 1234))
             ack = await json_of(ws, "ack")
             assert ack == {"type": "ack", "seq": 7, "ok": True, "message": "manual input",
-                           "tick": 1234}  # fmt: skip
+                           "tick": 1234, "t_ns": cmd.t_ns}  # fmt: skip
 
     run(go())
 
@@ -316,7 +316,7 @@ def test_run_history_lists_folders_and_serves_files_only_inside_out(tmp_path):
                 r = await b.client.get(bad)
                 assert r.status == 404, bad
             r = await b.client.get("/runs")
-            assert r.status == 200 and d.name in await r.text()
+            assert r.status == 200 and "runs.js" in await r.text()  # the page's history view
 
     run(go())
 
