@@ -52,7 +52,7 @@ class Limits:
             f_max_hz=s.f_max_hz,
             f_nominal_hz=s.f_hz,
             region_radius_mm=cfg.safety.region_radius_mm,
-            heartbeat_ms=heartbeat_ms,
+            heartbeat_ms=getattr(cfg.run, "console_heartbeat_ms", heartbeat_ms),
             rate_hz=cfg.run.rate_hz,
             camera_map=asdict(cfg.camera_map),
         )
