@@ -261,6 +261,8 @@ class ConsoleServer:
             else:
                 self.pending.append(cmd)
         self.routes[cmd.seq] = (client, cseq, cmd)
+        if self.pending and self.slot.post(self.pending[0]):  # now, not at the next pump
+            self.pending.popleft()
 
     async def answer(self, client: Client, cseq, ok: bool, message: str, tick: int = -1):
         await _send(client, {"type": "ack", "seq": cseq, "ok": ok, "message": message,
