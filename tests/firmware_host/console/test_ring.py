@@ -185,3 +185,29 @@ def test_frame_too_big_for_the_ring_is_dropped_and_counted():
         assert frames.latest().image.shape == (2, 4, 2)
     finally:
         frames.close()
+
+
+def test_publish_copies_into_the_ring_without_new_buffers():
+    import tracemalloc
+
+    records, frames = RecordRing.create(64), FrameRing.create((1024, 1280))
+    try:
+        sink = ShmRecordSink(records, frames, frame_every=1)
+        rec = np.zeros(N_FIELDS)
+        img = np.zeros((1024, 1280), np.uint8)
+        sink.publish(rec, img)  # warm: first-call caches
+        tracemalloc.start()
+        try:
+            tracemalloc.reset_peak()
+            before, _ = tracemalloc.get_traced_memory()
+            for _ in range(100):
+                sink.publish(rec, img)
+            after, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+        assert frames.count == 101
+        assert peak - before < 16_384  # a frame is 1.3 MB: it was never copied into a new one
+        assert after - before < 4_096  # nothing kept per call
+    finally:
+        records.close()
+        frames.close()
