@@ -39,7 +39,7 @@ from firmware_host.console.validate import Invalid, Limits, check
 from firmware_host.ticklog import IDX, PHASE_NAMES, RECORD_FIELDS, STATE_NAMES
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
-TELEMETRY_PERIOD_S = 0.020  # newest record every 20 ms: 50 Hz
+TELEMETRY_PERIOD_S = 1 / 60  # the newest record 60 times a second: >= 50 Hz with margin
 FRAME_POLL_S = 0.005
 PUMP_PERIOD_S = 0.001  # the slot is taken once per loop tick (10 ms at 100 Hz)
 EVENTS_PERIOD_S = 0.2
@@ -466,9 +466,17 @@ async def _send_str(c: Client, text: str) -> None:
 
 
 async def _every(period_s: float, step) -> None:
+    """step() on absolute deadlines (next += period): the rate does not sag by the step's
+    own time; a step that overran skips the deadlines it missed."""
+    loop = asyncio.get_running_loop()
+    t_next = loop.time()
     while True:
         await step()
-        await asyncio.sleep(period_s)
+        t_next += period_s
+        now = loop.time()
+        if t_next < now:
+            t_next = now
+        await asyncio.sleep(t_next - now)
 
 
 async def serve(spec: ServerSpec, ready=None, stop: asyncio.Event | None = None) -> None:

@@ -92,3 +92,72 @@ def test_server_ignores_sigint_and_close_ends_it_and_unlinks_the_blocks(link):
     assert proc.poll() is not None
     assert not any(os.path.exists(f"/dev/shm/{n}") for n in names)
     link.close()  # idempotent
+
+
+@pytest.mark.slow
+def test_console_run_on_the_sim_starts_on_command_and_ctrl_c_stops_both(tmp_path):
+    """The whole `console` command: URL printed, ARMED until START, RUNNING records reach a
+    client, Ctrl-C ends the loop (coils at zero in its last record) and the server with it."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "firmware_host", "console", "--config", "configs/sim.toml",
+         "--port", "0", "--out", str(tmp_path), "--duration", "60"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        url = None
+        while url is None:
+            line = proc.stdout.readline()
+            assert line, "console ended before printing its URL"
+            if line.startswith("console: http"):
+                url = line.split(" ", 1)[1].strip()
+
+        async def drive() -> list[str]:
+            states = []
+            async with aiohttp.ClientSession() as s:
+                ws = await s.ws_connect(url + "ws", headers={"Origin": _origin(url)})
+                while not states or states[-1] != "ARMED":  # coils at zero, until START
+                    m = await ws.receive(timeout=T)
+                    if m.type == aiohttp.WSMsgType.TEXT:
+                        d = json.loads(m.data)
+                        if d["type"] == "tick":
+                            states.append(d["state"])
+                            assert d["state"] != "RUNNING"  # not before START
+                            if d["state"] == "ARMED":
+                                assert d["b_gauss"] in (0.0, None)
+                await ws.send_json({"type": "cmd", "seq": 1, "kind": "START"})
+                while states[-1] != "RUNNING":
+                    m = await ws.receive(timeout=T)
+                    if m.type == aiohttp.WSMsgType.TEXT:
+                        d = json.loads(m.data)
+                        if d["type"] == "tick":
+                            states.append(d["state"])
+                await ws.close()
+            return states
+
+        states = asyncio.run(drive())
+        assert "ARMED" in states and states[-1] == "RUNNING"
+        proc.send_signal(signal.SIGINT)
+        rest = proc.communicate(timeout=60)[0]
+        assert proc.returncode is not None
+        assert "run folder:" in rest
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    (run_dir,) = [d for d in tmp_path.iterdir() if d.is_dir()]
+    assert (run_dir / "summary.json").is_file() and (run_dir / "events.log").is_file()
+    last = (run_dir / "ticks.csv").read_text().strip().splitlines()
+    head, row = last[0].split(","), last[-1].split(",")
+    assert all(float(row[head.index(c)]) == 0.0 for c in ("i_x_amp", "i_y_amp", "i_z_amp"))
+
+    async def gone() -> bool:
+        try:
+            async with aiohttp.ClientSession() as s, s.get(url + "api/params"):
+                return False
+        except aiohttp.ClientConnectionError:
+            return True
+
+    assert asyncio.run(gone())  # the server process ended with the loop
