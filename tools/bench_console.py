@@ -99,7 +99,11 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     head, body = rows[0], rows[1:]
     cols = {}
     for i, name in enumerate(head):
-        cols[name] = np.array([float(r[i]) if r[i] not in ("", "nan") else np.nan for r in body])
+        cells = [r[i] for r in body]
+        try:
+            cols[name] = np.array([float(c) if c not in ("", "nan") else np.nan for c in cells])
+        except ValueError:  # a column of names (state, phase)
+            cols[name] = np.array(cells)
     return cols
 
 
@@ -140,6 +144,13 @@ async def _press_start(url: str) -> int:
     if not ack["ok"]:
         raise SystemExit(f"bench_console: START refused: {ack['message']}")
     return int(ack["t_ns"])
+
+
+def _stats(url: str) -> dict:
+    import urllib.request
+
+    with urllib.request.urlopen(url.split("?")[0] + "api/stats", timeout=10) as r:
+        return json.loads(r.read())
 
 
 def _tick_at(ticks: dict, t_ns: float) -> float:
@@ -190,7 +201,13 @@ def main(argv: list[str] | None = None) -> int:
             page = ctx.new_page()
             page.goto(url)
             print(f"phase B: {args.phase_s:g} s with the page in Chromium", flush=True)
-            page.wait_for_timeout(args.phase_s * 1e3)
+            page.wait_for_timeout(max(0.0, args.phase_s - 10.0) * 1e3)
+            st0 = _stats(url)
+            page.wait_for_timeout(min(10.0, args.phase_s) * 1e3)
+            st1 = _stats(url)
+            dt = st1["t_s"] - st0["t_s"]
+            res["server_frames_per_s"] = round((st1["frames_sent"] - st0["frames_sent"]) / dt, 1)
+            res["server_telemetry_hz"] = round((st1["ticks_sent"] - st0["ticks_sent"]) / dt, 1)
             b = page.evaluate("window.__b")
             res["browser_frames_per_s"] = round(_rate_per_s(b["frames"], 10.0), 1)
             res["browser_telemetry_hz"] = round(_rate_per_s(b["ticks"], 10.0), 1)
@@ -222,6 +239,11 @@ def main(argv: list[str] | None = None) -> int:
         for a in acks
         if a.get("t_ns") is not None and a["tick"] >= 0 and a["ok"]
     ]
+    res["acks"] = [
+        {**{k: a.get(k) for k in ("seq", "ok", "message", "tick", "t_ns")},
+         "delay_ticks": a["tick"] - _tick_at(ticks, a["t_ns"]) if a.get("t_ns") else None}
+        for a in acks
+    ]  # fmt: skip
     if delays:
         d = np.array(delays)
         res["command_delay_ticks"] = {
@@ -233,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         t_arr = estop[-1]["t_ns"]
         zero = (
             (ticks["t_ns"] >= t_arr)
-            & (ticks["state"] == 3)  # ticklog.STATE_NAMES.index("SAFE")
+            & (ticks["state"] == "SAFE")
             & (ticks["i_x_amp"] == 0) & (ticks["i_y_amp"] == 0) & (ticks["i_z_amp"] == 0)
         )  # fmt: skip
         if zero.any():
@@ -246,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     res["load_avg_end"] = [round(x, 2) for x in os.getloadavg()]
     res["note"] = "wall-clock figures; the machine may be shared (see load_avg)"
     (out / "bench_console.json").write_text(json.dumps(res, indent=2) + "\n")
-    print(json.dumps(res, indent=2))
+    print(json.dumps({k: v for k, v in res.items() if k != "acks"}, indent=2))
     return 0
 
 

@@ -130,6 +130,7 @@ class ConsoleServer:
         app.router.add_get("/ws", self.websocket)
         app.router.add_get("/api/params", self.api_params)
         app.router.add_get("/api/runs", self.api_runs)
+        app.router.add_get("/api/stats", self.api_stats)
         app.router.add_get("/runs", self.runs_page)
         app.router.add_get("/runs/{folder}/{file:.+}", self.run_file)
         if STATIC_DIR.is_dir():  # the page's files, by the names index.html uses: last
@@ -164,6 +165,15 @@ class ConsoleServer:
 
     async def api_params(self, request: web.Request) -> web.Response:
         return web.json_response(self.limits.to_json())
+
+    async def api_stats(self, request: web.Request) -> web.Response:
+        """What the server has sent and dropped (for tools.bench_console)."""
+        return web.json_response({
+            "ticks_sent": self.sent["ticks"], "frames_sent": self.sent["frames"],
+            "clients": len(self.clients), "pending": len(self.pending),
+            "records_dropped": self.records.dropped, "frames_dropped": self.frames.dropped,
+            "acks_dropped": self.slot.acks_dropped, "t_s": time.monotonic(),
+        })  # fmt: skip
 
     async def api_runs(self, request: web.Request) -> web.Response:
         return web.json_response({"runs": list_runs(self.out_dir)})
