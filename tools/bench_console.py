@@ -214,7 +214,11 @@ def main(argv: list[str] | None = None) -> int:
             t_b0, t_b1 = b["firstTickTns"], b["lastTickTns"]
             page.screenshot(path=str(out / "console.png"))
             page.keyboard.press("Space")
-            page.wait_for_function("window.__b.safeAt !== null", timeout=10_000)
+            page.wait_for_function(
+                "window.__b.safeAt !== null && window.__b.acks.some("
+                "(a) => (a.message || '').toLowerCase().includes('e-stop'))",
+                timeout=30_000,
+            )
             b = page.evaluate("window.__b")
             res["estop_key_to_zero_in_browser_ms"] = round(b["safeAt"] - b["estopAt"], 1)
             acks = b["acks"]

@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import os
 import re
 import secrets
 import signal
@@ -41,7 +42,8 @@ from firmware_host.ticklog import IDX, PHASE_NAMES, RECORD_FIELDS, STATE_NAMES
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 TELEMETRY_PERIOD_S = 1 / 60  # the newest record 60 times a second: >= 50 Hz with margin
 FRAME_POLL_S = 0.005
-PUMP_PERIOD_S = 0.001  # the slot is taken once per loop tick (10 ms at 100 Hz)
+PUMP_PERIOD_S = 0.002  # queued commands and acks; a command for a free slot goes at once
+NICE = -5  # the server process's nice value, where the OS allows it
 EVENTS_PERIOD_S = 0.2
 JPEG_QUALITY = 80
 MAX_SENT_WIDTH_PX = 1280
@@ -173,6 +175,7 @@ class ConsoleServer:
             "clients": len(self.clients), "pending": len(self.pending),
             "records_dropped": self.records.dropped, "frames_dropped": self.frames.dropped,
             "acks_dropped": self.slot.acks_dropped, "t_s": time.monotonic(),
+            "nice": os.getpriority(os.PRIO_PROCESS, 0),
         })  # fmt: skip
 
     async def api_runs(self, request: web.Request) -> web.Response:
@@ -515,12 +518,14 @@ async def serve(spec: ServerSpec, ready=None, stop: asyncio.Event | None = None)
 
 def main(argv: list[str] | None = None) -> int:
     """The server process (started by app.py)."""
-    import os
-
     argv = sys.argv[1:] if argv is None else argv
     text = sys.stdin.readline() if argv[0] == "-" else Path(argv[0]).read_text()
     spec = ServerSpec(**json.loads(text))
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop process's to handle
+    try:  # ahead of ordinary processes (the E-STOP path runs here), never of the RT loop
+        os.setpriority(os.PRIO_PROCESS, 0, NICE)
+    except (OSError, AttributeError):
+        pass  # not permitted: ordinary priority
     parent = os.getppid()
 
     async def run() -> None:
