@@ -235,6 +235,15 @@ def main(argv: list[str] | None = None) -> int:
     res["run_dir"] = str(run_dir)
     res["phase_a"] = _phase(timing, t_a0, t_a0 + args.phase_s * 1e9)
     res["phase_b"] = _phase(timing, t_b0, t_b1)
+    for key, (t0, t1) in (
+        ("phase_a", (t_a0, t_a0 + args.phase_s * 1e9)),
+        ("phase_b", (t_b0, t_b1)),
+    ):
+        sel = (ticks["t_ns"] >= t0) & (ticks["t_ns"] < t1)
+        names, counts = np.unique(ticks["state"][sel], return_counts=True)
+        res[key]["states"] = {str(n): int(c) for n, c in zip(names, counts, strict=True)}
+    events = (run_dir / "events.log").read_text().splitlines()
+    res["safe_events"] = [e.split(" ", 1)[1] for e in events if "-> SAFE" in e]
     pa, pb = res["phase_a"], res["phase_b"]
     if pa["tick_p99_ms"] is not None and pb["tick_p99_ms"] is not None:
         res["tick_p99_delta_ms"] = round(pb["tick_p99_ms"] - pa["tick_p99_ms"], 3)
