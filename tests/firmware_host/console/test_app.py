@@ -17,6 +17,7 @@ from firmware_host.commands import Ack, Kind
 from firmware_host.console.app import ConsoleLink
 from firmware_host.console.validate import Limits
 from firmware_host.ticklog import IDX, N_FIELDS
+from tests.firmware_host.console.aio import run
 
 T = 10.0  # s: the longest wait for anything
 
@@ -67,7 +68,7 @@ async def _talk(link: ConsoleLink) -> dict:
 
 def test_loop_and_server_processes_talk_through_shared_memory(link):
     assert link.url.startswith("http://127.0.0.1:")
-    out = asyncio.run(_talk(link))
+    out = run(_talk(link))
     assert out["role"] == "control" and out["tick_b"] == 55.0 and out["kind"] is Kind.ESTOP
     t_ns = out["ack"].pop("t_ns")
     assert t_ns > 0  # stamped on arrival
@@ -86,7 +87,7 @@ def test_server_ignores_sigint_and_close_ends_it_and_unlinks_the_blocks(link):
             async with s.get(link.url + "api/params") as r:
                 return r.status
 
-    assert asyncio.run(params()) == 200  # still serving: the loop process owns shutdown
+    assert run(params()) == 200  # still serving: the loop process owns shutdown
     assert proc.poll() is None
     link.close()
     assert proc.poll() is not None
@@ -137,7 +138,7 @@ def test_console_run_on_the_sim_starts_on_command_and_ctrl_c_stops_both(tmp_path
                 await ws.close()
             return states
 
-        states = asyncio.run(drive())
+        states = run(drive())
         assert "ARMED" in states and states[-1] == "RUNNING"
         proc.send_signal(signal.SIGINT)
         rest = proc.communicate(timeout=60)[0]
@@ -160,4 +161,4 @@ def test_console_run_on_the_sim_starts_on_command_and_ctrl_c_stops_both(tmp_path
         except aiohttp.ClientConnectionError:
             return True
 
-    assert asyncio.run(gone())  # the server process ended with the loop
+    assert run(gone())  # the server process ended with the loop

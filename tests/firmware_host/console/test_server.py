@@ -20,6 +20,7 @@ from firmware_host.console.slot import CommandSlot
 from firmware_host.console.validate import Limits
 from firmware_host.ticklog import IDX, N_FIELDS, STATE_NAMES
 from hal import CameraCalibration
+from tests.firmware_host.console.aio import run
 
 CAM = CameraCalibration()  # 10 px/mm, dish centre at (640, 512)
 UPGRADE = {
@@ -97,10 +98,6 @@ async def json_of(ws, kind: str) -> dict:
             d = json.loads(msg.data)
             if d["type"] == kind:
                 return d
-
-
-def run(coro):
-    return asyncio.run(asyncio.wait_for(coro, 30))
 
 
 def test_foreign_or_missing_origin_gets_403_and_no_socket(tmp_path):
