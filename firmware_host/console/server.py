@@ -202,7 +202,10 @@ class ConsoleServer:
     # ---- websocket --------------------------------------------------------------------------
     async def websocket(self, request: web.Request) -> web.StreamResponse:
         origin = request.headers.get("Origin")
-        if origin not in self.allowed_origins:
+        own = origin in self.allowed_origins
+        if self.spec.token is not None:  # --host 0.0.0.0: the operator's name for this host is
+            own = own or origin == f"http://{request.host}"  # the Host it asked (token checked)
+        if not own:
             # a page of another site open in the operator's browser: no socket, no coils
             return web.Response(status=403, text=f"Origin {origin!r} not allowed")
         ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=1 << 20)

@@ -73,9 +73,9 @@ class Bench:
         for x in (self.records, self.frames, self.slot):
             x.close()
 
-    async def ws(self, origin: str | None = "", **kw):
-        headers = {"Origin": self.origin if origin == "" else origin} if origin is not None else {}
-        ws = await self.client.ws_connect("/ws", headers=headers, **kw)
+    async def ws(self, origin: str | None = "", headers: dict | None = None):
+        h = {"Origin": self.origin if origin == "" else origin} if origin is not None else {}
+        ws = await self.client.ws_connect("/ws", headers={**h, **(headers or {})})
         hello = await json_of(ws, "hello")
         return ws, hello
 
@@ -330,6 +330,12 @@ def test_non_loopback_host_needs_the_token_then_a_cookie(tmp_path):
             ws, hello = await b.ws()
             assert hello["role"] == "control"
             await ws.close()
+            # bound to all addresses: the page's origin is whatever name the operator used
+            host = {"Host": "bench-pc.lab:8080"}
+            ws, _ = await b.ws(origin="http://bench-pc.lab:8080", headers=host)
+            await ws.close()
+            r = await b.client.get("/ws", headers={"Origin": "http://evil.example", **UPGRADE})
+            assert r.status == 403
 
     run(go())
 
