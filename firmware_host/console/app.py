@@ -114,7 +114,10 @@ class ConsoleLink:
                     break  # the server ended before it listened
         sel.close()
         if not line:
-            code = self.proc.poll()
+            try:
+                code = self.proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                code = None
             self.close()
             raise RuntimeError(f"console server did not start (exit code {code})")
         self.url = json.loads(line)["url"]
@@ -188,7 +191,12 @@ def run_from_args(args) -> int:
     )
     result = None
     try:
-        url = link.start()
+        try:
+            url = link.start()
+        except RuntimeError as e:  # a port in use, an address not on this host: one line
+            from firmware_host.config import ConfigError
+
+            raise ConfigError(f"console: {e} on {args.host}:{args.port} (see above)") from None
         print(f"console: {url}", flush=True)
         if link.token:
             print(f"console: token {link.token} (bound to {args.host}: keep it private)")
