@@ -34,6 +34,7 @@ import numpy as np
 from aiohttp import WSMsgType, web
 
 from firmware_host.commands import Ack, Command, Kind
+from firmware_host.console.history import list_runs, safe_run_file
 from firmware_host.console.ring import FrameRing, RecordRing
 from firmware_host.console.slot import CommandSlot
 from firmware_host.console.validate import Invalid, Limits, check
@@ -432,42 +433,6 @@ def encode_jpeg(cv2, image: np.ndarray) -> bytes:
     if not ok:
         raise RuntimeError("JPEG encoding failed")
     return buf.tobytes()
-
-
-def list_runs(out_dir: Path) -> list[dict]:
-    """The run folders under out_dir, newest first, with their summary line and files."""
-    from firmware_host.summary import one_line
-
-    runs = []
-    if not out_dir.is_dir():
-        return runs
-    for d in sorted((p for p in out_dir.iterdir() if p.is_dir()), reverse=True):
-        line, summary = None, None
-        try:
-            summary = json.loads((d / "summary.json").read_text())
-            line = one_line(summary)
-        except (OSError, ValueError, KeyError, TypeError):
-            pass
-        files = sorted(p.name for p in d.iterdir() if p.is_file())
-        runs.append({
-            "name": d.name,
-            "summary": line,
-            "final_state": summary.get("final_state") if isinstance(summary, dict) else None,
-            "files": [f"/runs/{d.name}/{f}" for f in files],
-            "plots": [f"/runs/{d.name}/{f}" for f in files if f.endswith(".png")],
-        })  # fmt: skip
-    return runs
-
-
-def safe_run_file(out_dir: Path, folder: str, file: str) -> Path | None:
-    """out_dir/folder/file if it is a file inside out_dir (no .., no symlink out), else None."""
-    try:
-        f = (out_dir / folder / file).resolve()
-    except (OSError, RuntimeError):
-        return None
-    if not f.is_relative_to(out_dir) or f == out_dir or not f.is_file():
-        return None
-    return f
 
 
 async def _send(c: Client, msg: dict) -> None:
