@@ -97,8 +97,6 @@ function setRole(role) {
   b.className = `badge role ${st.role}`;
   const disabled = st.role !== "control";
   for (const el of document.querySelectorAll("[data-control]")) el.disabled = disabled;
-  $("estop").disabled = disabled;
-  $("estop").title = disabled ? "view only: another client has control" : "E-STOP: coils to zero (Space or Esc)";
 }
 
 function logEvent(text, cls = "") {
@@ -137,11 +135,9 @@ for (const r of document.querySelectorAll("input[name=tool]")) {
 
 // ---------- controls ----------
 
+// Anyone watching may stop the coils (the server takes ESTOP from a viewer too); only the
+// controlling client may move them.
 function estop() {
-  if (st.role !== "control") {
-    logEvent("E-STOP: view only (another client has control)", "err");
-    return;
-  }
   send("ESTOP");
 }
 $("estop").addEventListener("click", estop);

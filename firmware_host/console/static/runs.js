@@ -1,5 +1,5 @@
-// The run history: GET /api/runs -> {"runs": [{"name", "summary", "plots": [url, ...]}]},
-// newest first (the server lists the run folders under its --out directory).
+// The run history: GET /api/runs -> [{"name", "summary", "final_state", "files": [url, ...],
+// "plots": [url, ...]}], newest first (server.py lists the run folders under its --out).
 
 const tbody = document.querySelector("#runs tbody");
 const msg = document.getElementById("runsmsg");
@@ -7,14 +7,14 @@ const msg = document.getElementById("runsmsg");
 async function load() {
   let data;
   try {
-    const r = await fetch("api/runs", { credentials: "same-origin" });
+    const r = await fetch("/api/runs", { credentials: "same-origin" });
     if (!r.ok) throw new Error(`HTTP ${r.status}`);
     data = await r.json();
   } catch (e) {
     msg.textContent = `could not list the runs: ${e.message}`;
     return;
   }
-  const runs = data.runs || [];
+  const runs = Array.isArray(data) ? data : [];
   msg.textContent = runs.length ? `${runs.length} run folder(s)` : "no runs yet";
   document.getElementById("runs").hidden = runs.length === 0;
   for (const run of runs) {
@@ -25,6 +25,14 @@ async function load() {
     summary.className = "summary";
     summary.textContent = run.summary || "(no summary: the run did not finish)";
     const plots = document.createElement("td");
+    for (const url of run.files || []) {
+      if (url.endsWith(".png")) continue;
+      const a = document.createElement("a");
+      a.href = url;
+      a.textContent = url.split("/").pop();
+      a.className = "file";
+      plots.appendChild(a);
+    }
     for (const url of run.plots || []) {
       const a = document.createElement("a");
       a.href = url;

@@ -1,11 +1,12 @@
 """A scripted stand-in for the console server, to test the page alone in a browser.
 
-It speaks docs/console_protocol.md: serves the static page, says hello (the first client
-gets control, the others view), streams tick messages and JPEG frames that the test sets,
-records every command the page sends and answers each with an ack (ok, or the refusal the
-test asked for), and refuses a websocket whose Origin is not its own. It has no loop behind
-it: what the loop does with a command is the business of the real-stack tests
-(test_browser_stack.py); this one checks what the page shows and what it sends.
+It speaks docs/console_protocol.md with server.py's routes (/ the page, /static/ its files,
+/runs, /api/runs, /ws): says hello (the first client gets control, the others view),
+streams tick messages and JPEG frames that the test sets, records every command the page
+sends and answers each with an ack (ok, or the refusal the test asked for; a viewer's "view
+only", except ESTOP, as server.py does), and refuses a websocket whose Origin is not its
+own. It has no loop behind it: what the loop does with a command is the business of the
+real-stack tests (test_browser_stack.py); this one checks what the page shows and sends.
 """
 
 from __future__ import annotations
@@ -126,8 +127,9 @@ class FakeConsoleServer:
         app = web.Application()
         app.router.add_get("/ws", self._ws)
         app.router.add_get("/api/runs", self._runs)
-        app.router.add_get("/", self._index)
-        app.router.add_static("/", STATIC)
+        app.router.add_get("/", self._page("index.html"))
+        app.router.add_get("/runs", self._page("runs.html"))
+        app.router.add_static("/static/", STATIC)
         runner = web.AppRunner(app)
         await runner.setup()
         site = web.TCPSite(runner, "127.0.0.1", 0)
@@ -141,16 +143,17 @@ class FakeConsoleServer:
             await ws.close()
         await runner.cleanup()
 
-    async def _index(self, request: web.Request) -> web.FileResponse:
-        return web.FileResponse(STATIC / "index.html")
+    def _page(self, name: str):
+        async def handler(request: web.Request) -> web.FileResponse:
+            return web.FileResponse(STATIC / name)
+
+        return handler
 
     async def _runs(self, request: web.Request) -> web.Response:
+        name = "20261216T000000Z-sim-O"
+        files = [f"/runs/{name}/{f}" for f in ("summary.json", "ticks.csv")]
         return web.json_response(
-            {
-                "runs": [
-                    {"name": "20261216T000000Z-sim-O", "summary": "done: rmsd 1.2 mm", "plots": []}
-                ]
-            }
+            [{"name": name, "summary": "done: rmsd 1.2 mm", "files": files, "plots": []}]
         )
 
     async def _ws(self, request: web.Request) -> web.StreamResponse:
@@ -175,7 +178,7 @@ class FakeConsoleServer:
                 with self._lock:
                     self.commands.append(cmd)
                     refusal = self.refuse.get(cmd.get("kind"))
-                if ws is not self._control:
+                if ws is not self._control and cmd.get("kind") != "ESTOP":
                     ack = {"ok": False, "message": "view only"}
                 elif refusal is not None:
                     ack = {"ok": False, "message": refusal}

@@ -265,24 +265,30 @@ def test_heartbeat_and_its_loss(console, fake):
     wait_sent(fake, console, "HEARTBEAT", hb + 1)
 
 
-def test_second_client_is_view_only_with_controls_disabled(console, fake, new_page):
+def test_second_client_is_view_only_but_may_estop(console, fake, new_page):
     viewer = new_page(fake.url)
     viewer.wait_for_function("window.__consoleTest && window.__consoleTest.state().connected")
     viewer.wait_for_function("window.__consoleTest.state().framesShown >= 1")
     assert viewer.inner_text("#role") == "view only"
-    for sel in ["#estop", "#start", "#setpath", "#manual", "#record", "#freeze"]:
+    for sel in ["#start", "#pause", "#stop", "#setpath", "#pathfile", "#manual", "#record"]:
         assert viewer.locator(sel).is_disabled(), sel
-    n = len(fake.sent())
-    viewer.keyboard.press("Space")  # e-stop key: a viewer sends nothing (the server would refuse)
-    viewer.wait_for_timeout(300)
-    assert [c for c in fake.sent()[n:] if c["kind"] != "HEARTBEAT"] == []
+    assert "view only" in viewer.evaluate(
+        "getComputedStyle(document.querySelector('fieldset[disabled]'), '::after').content"
+    )
     # the viewer sees the same status as the controller
     viewer.wait_for_function("document.getElementById('s_b').textContent === '60.0 G'")
+    # it sends no heartbeat, but anyone watching may stop the coils
+    assert viewer.locator("#estop").is_enabled()
+    viewer.keyboard.press("Space")
+    viewer.wait_for_function(
+        "window.__consoleTest.state().acks.some(a => a.kind === 'ESTOP' && a.ok)"
+    )
+    assert viewer.evaluate("window.__consoleTest.state().sent.every(s => s.kind === 'ESTOP')")
 
 
 def test_run_history_lists_run_folders(fake, new_page):
-    page = new_page(fake.url + "runs.html")
+    page = new_page(fake.url + "runs")
     page.wait_for_selector("#runs tbody tr")
     row = page.inner_text("#runs tbody tr")
-    assert "20261216T000000Z-sim-O" in row and "rmsd 1.2 mm" in row
+    assert "20261216T000000Z-sim-O" in row and "rmsd 1.2 mm" in row and "ticks.csv" in row
     assert json.loads(page.evaluate("JSON.stringify(document.title)")).endswith("run history")
