@@ -248,7 +248,6 @@ function renderStatus(t) {
   $("lost").hidden = !lost;
   $("recbadge").hidden = !t.recording;
   if (document.activeElement !== $("record")) $("record").checked = Boolean(t.recording);
-  if (typeof t.manual === "boolean" && document.activeElement !== $("manual")) $("manual").checked = t.manual;
   $("s_phase").textContent = t.phase ?? "—";
   $("s_score").textContent = fmt(t.track_score, 2);
   $("s_b").textContent = fmt(t.b_gauss, 1, "G");

@@ -1,5 +1,5 @@
-// The run history: GET /api/runs -> [{"name", "summary", "final_state", "files": [url, ...],
-// "plots": [url, ...]}], newest first (server.py lists the run folders under its --out).
+// The run history: GET /api/runs -> {"runs": [{"name", "summary", "final_state", "files":
+// [url, ...], "plots": [url, ...]}]}, newest first (server.py lists the folders under --out).
 
 const tbody = document.querySelector("#runs tbody");
 const msg = document.getElementById("runsmsg");
@@ -14,7 +14,7 @@ async function load() {
     msg.textContent = `could not list the runs: ${e.message}`;
     return;
   }
-  const runs = Array.isArray(data) ? data : [];
+  const runs = (data && data.runs) || [];
   msg.textContent = runs.length ? `${runs.length} run folder(s)` : "no runs yet";
   document.getElementById("runs").hidden = runs.length === 0;
   for (const run of runs) {

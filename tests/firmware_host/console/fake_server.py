@@ -1,6 +1,6 @@
 """A scripted stand-in for the console server, to test the page alone in a browser.
 
-It speaks docs/console_protocol.md with server.py's routes (/ the page, /static/ its files,
+It speaks docs/console_protocol.md with server.py's routes (/ the page and its files,
 /runs, /api/runs, /ws): says hello (the first client gets control, the others view),
 streams tick messages and JPEG frames that the test sets, records every command the page
 sends and answers each with an ack (ok, or the refusal the test asked for; a viewer's "view
@@ -129,7 +129,7 @@ class FakeConsoleServer:
         app.router.add_get("/api/runs", self._runs)
         app.router.add_get("/", self._page("index.html"))
         app.router.add_get("/runs", self._page("runs.html"))
-        app.router.add_static("/static/", STATIC)
+        app.router.add_static("/", STATIC)
         runner = web.AppRunner(app)
         await runner.setup()
         site = web.TCPSite(runner, "127.0.0.1", 0)
@@ -153,7 +153,7 @@ class FakeConsoleServer:
         name = "20261216T000000Z-sim-O"
         files = [f"/runs/{name}/{f}" for f in ("summary.json", "ticks.csv")]
         return web.json_response(
-            [{"name": name, "summary": "done: rmsd 1.2 mm", "files": files, "plots": []}]
+            {"runs": [{"name": name, "summary": "done: rmsd 1.2 mm", "files": files, "plots": []}]}
         )
 
     async def _ws(self, request: web.Request) -> web.StreamResponse:
