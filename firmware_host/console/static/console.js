@@ -298,6 +298,7 @@ window.__consoleTest = {
     acks: st.acks.slice(),
     sent: st.sent.slice(),
     manual: manual.last,
+    pathPx: view.pathPx,
   }),
 };
 

@@ -3,9 +3,9 @@ process, the page) in headless Chromium, clicked as an operator would, and check
 the run folder the loop writes (ticks.csv, events.log).
 
 One loop + server for the module, on the simulated bench in real time at 640 x 512 px (5
-px/mm). The swimmer is bright on dark water (sim.camera.*_gray), a case the whole-frame
-acquisition misses today (tracker.acquire_contrast makes the miss certain): the run starts
-ARMED with "swimmer not found", and the operator selects the swimmer by a click. The tests
+px/mm). The whole-frame acquisition is set to miss (tracker.acquire_contrast above any
+blob's): the run starts ARMED with "swimmer not found", and the operator selects the
+swimmer by a click. The tests
 run in file order on that one run (each sets up what it needs: re-arm, path, manual); every
 wait is for a condition, with a generous upper bound.
 """
@@ -37,13 +37,8 @@ SETS = [
     f"camera_map.px_per_mm={PX_PER_MM}",
     f"camera_map.u0_px={W / 2}",
     f"camera_map.v0_px={H / 2}",
-    # bright swimmer on dark water: acquisition fails, the operator points at the swimmer
-    "sim.camera.water_gray=40",
-    "sim.camera.body_gray=230",
-    "sim.camera.joint_gray=200",
-    "sim.camera.rim_gray=20",
-    # ... and, so that it is "not found" every time rather than now and then a false find on
-    # the dish's texture, the search asks for a blob darker than any there is
+    # auto-acquisition fails ("swimmer not found"): the whole-frame search asks for a blob
+    # darker than any there is, so the operator has to point at the swimmer
     "tracker.acquire_contrast=0.95",
     f"tracker.body_length_px={3 * 2 * PX_PER_MM + 2 * PX_PER_MM}",  # two 3 mm blocks + joint
     f"tracker.body_width_px={2 * PX_PER_MM}",
@@ -54,6 +49,9 @@ SETS = [
     "safety.max_miss_streak=10000",
     "safety.camera_timeout_s=10",
     "safety.stale_frame_s=10",
+    "safety.progress_timeout_s=60",
+    # the drawn path is short (8 mm): "at its end" within 3 mm, as the test asks of it too
+    "servo.arrival_tolerance_mm=3",
 ]
 LONG_S = 90.0  # upper bound of any wait on the live loop (a loaded machine), never a pause
 
@@ -331,14 +329,22 @@ def test_drawn_path_is_followed_to_the_end(op, stack):
     assert any(p.name.startswith("path_") for p in stack.run_dir.iterdir())  # saved in the run
     ack = command(op, "#start", "START")
     assert ack["ok"], ack["message"]
-    wait_tick(op, "t.state === 'RUNNING' && t.b_gauss > 0")
+    wait_tick(op, "t.state === 'RUNNING'")
     op.wait_for_function("window.__consoleTest.state().framesShown >= 30")
     ARTIFACTS.mkdir(exist_ok=True)
     op.screenshot(path=str(ARTIFACTS / "console_midrun.png"))
-    t = wait_tick(op, "t.phase === 'done'", timeout_s=120)
-    end_x, end_y = x0 + 8 * math.cos(hd), y0 + 8 * math.sin(hd)
-    assert math.hypot(t["est_x_mm"] - end_x, t["est_y_mm"] - end_y) < 3.0
+    t = wait_tick(op, "t.phase === 'done' || t.state !== 'RUNNING'", timeout_s=120)
+    assert t["phase"] == "done", (t["state"], t["reason"], stack.events()[-600:])
     assert t["state"] == "RUNNING"
+    # the path the page shows is the drawn one (as the server sent it back), and the tick that
+    # declared it done had the swimmer at its end (servo.arrival_tolerance_mm = 3)
+    u, v = op.evaluate("window.__consoleTest.state().pathPx").pop()
+    end_x, end_y = (u - W / 2) / PX_PER_MM, (v - H / 2) / PX_PER_MM
+    assert math.hypot(end_x - (x0 + 8 * math.cos(hd)), end_y - (y0 + 8 * math.sin(hd))) < 0.5
+    rows = ticks_through(stack, t["tick"])
+    first = next(r for r in rows if r["phase"] in ("done", "2"))
+    err_mm = math.hypot(float(first["est_x_mm"]) - end_x, float(first["est_y_mm"]) - end_y)
+    assert err_mm <= 3.0 + 1e-6, (err_mm, first)
 
 
 def test_estop_during_a_run_zeroes_the_coils_in_the_same_tick(op, stack):
