@@ -330,9 +330,6 @@ def test_drawn_path_is_followed_to_the_end(op, stack):
     ack = command(op, "#start", "START")
     assert ack["ok"], ack["message"]
     wait_tick(op, "t.state === 'RUNNING'")
-    op.wait_for_function("window.__consoleTest.state().framesShown >= 30")
-    ARTIFACTS.mkdir(exist_ok=True)
-    op.screenshot(path=str(ARTIFACTS / "console_midrun.png"))
     t = wait_tick(op, "t.phase === 'done' || t.state !== 'RUNNING'", timeout_s=120)
     assert t["phase"] == "done", (t["state"], t["reason"], stack.events()[-600:])
     assert t["state"] == "RUNNING"
@@ -354,7 +351,11 @@ def test_estop_during_a_run_zeroes_the_coils_in_the_same_tick(op, stack):
     assert ack["ok"], ack["message"]
     ack = command(op, "#start", "START")
     assert ack["ok"], ack["message"]
-    wait_tick(op, "t.state === 'RUNNING' && t.b_gauss > 0 && Math.abs(t.i_x_amp) > 0")
+    t = wait_tick(op, "t.state === 'RUNNING' && t.b_gauss > 0 && Math.abs(t.i_x_amp) > 0")
+    # the console mid-run (docs/console.png is one of these): a second of path, trail, plots
+    wait_tick(op, f"t.tick >= {t['tick'] + 100} && t.b_gauss > 0")
+    ARTIFACTS.mkdir(exist_ok=True)
+    op.screenshot(path=str(ARTIFACTS / "console_midrun.png"), full_page=True)
     ack = command(op, "key:Space", "ESTOP")
     assert ack["ok"], ack["message"]
     n = ack["tick"]
