@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import os
 import re
 import secrets
 import signal
@@ -39,9 +40,10 @@ from firmware_host.console.validate import Invalid, Limits, check
 from firmware_host.ticklog import IDX, PHASE_NAMES, RECORD_FIELDS, STATE_NAMES
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
-TELEMETRY_PERIOD_S = 0.020  # newest record every 20 ms: 50 Hz
+TELEMETRY_PERIOD_S = 1 / 60  # the newest record 60 times a second: >= 50 Hz with margin
 FRAME_POLL_S = 0.005
-PUMP_PERIOD_S = 0.001  # the slot is taken once per loop tick (10 ms at 100 Hz)
+PUMP_PERIOD_S = 0.002  # queued commands and acks; a command for a free slot goes at once
+NICE = -5  # the server process's nice value, where the OS allows it
 EVENTS_PERIOD_S = 0.2
 JPEG_QUALITY = 80
 MAX_SENT_WIDTH_PX = 1280
@@ -130,6 +132,7 @@ class ConsoleServer:
         app.router.add_get("/ws", self.websocket)
         app.router.add_get("/api/params", self.api_params)
         app.router.add_get("/api/runs", self.api_runs)
+        app.router.add_get("/api/stats", self.api_stats)
         app.router.add_get("/runs", self.runs_page)
         app.router.add_get("/runs/{folder}/{file:.+}", self.run_file)
         if STATIC_DIR.is_dir():  # the page's files, by the names index.html uses: last
@@ -165,6 +168,16 @@ class ConsoleServer:
     async def api_params(self, request: web.Request) -> web.Response:
         return web.json_response(self.limits.to_json())
 
+    async def api_stats(self, request: web.Request) -> web.Response:
+        """What the server has sent and dropped (for tools.bench_console)."""
+        return web.json_response({
+            "ticks_sent": self.sent["ticks"], "frames_sent": self.sent["frames"],
+            "clients": len(self.clients), "pending": len(self.pending),
+            "records_dropped": self.records.dropped, "frames_dropped": self.frames.dropped,
+            "acks_dropped": self.slot.acks_dropped, "t_s": time.monotonic(),
+            "nice": os.getpriority(os.PRIO_PROCESS, 0),
+        })  # fmt: skip
+
     async def api_runs(self, request: web.Request) -> web.Response:
         return web.json_response({"runs": list_runs(self.out_dir)})
 
@@ -189,7 +202,10 @@ class ConsoleServer:
     # ---- websocket --------------------------------------------------------------------------
     async def websocket(self, request: web.Request) -> web.StreamResponse:
         origin = request.headers.get("Origin")
-        if origin not in self.allowed_origins:
+        own = origin in self.allowed_origins
+        if self.spec.token is not None:  # --host 0.0.0.0: the operator's name for this host is
+            own = own or origin == f"http://{request.host}"  # the Host it asked (token checked)
+        if not own:
             # a page of another site open in the operator's browser: no socket, no coils
             return web.Response(status=403, text=f"Origin {origin!r} not allowed")
         ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=1 << 20)
@@ -466,9 +482,17 @@ async def _send_str(c: Client, text: str) -> None:
 
 
 async def _every(period_s: float, step) -> None:
+    """step() on absolute deadlines (next += period): the rate does not sag by the step's
+    own time; a step that overran skips the deadlines it missed."""
+    loop = asyncio.get_running_loop()
+    t_next = loop.time()
     while True:
         await step()
-        await asyncio.sleep(period_s)
+        t_next += period_s
+        now = loop.time()
+        if t_next < now:
+            t_next = now
+        await asyncio.sleep(t_next - now)
 
 
 async def serve(spec: ServerSpec, ready=None, stop: asyncio.Event | None = None) -> None:
@@ -497,12 +521,14 @@ async def serve(spec: ServerSpec, ready=None, stop: asyncio.Event | None = None)
 
 def main(argv: list[str] | None = None) -> int:
     """The server process (started by app.py)."""
-    import os
-
     argv = sys.argv[1:] if argv is None else argv
     text = sys.stdin.readline() if argv[0] == "-" else Path(argv[0]).read_text()
     spec = ServerSpec(**json.loads(text))
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop process's to handle
+    try:  # ahead of ordinary processes (the E-STOP path runs here), never of the RT loop
+        os.setpriority(os.PRIO_PROCESS, 0, NICE)
+    except (OSError, AttributeError):
+        pass  # not permitted: ordinary priority
     parent = os.getppid()
 
     async def run() -> None:

@@ -17,6 +17,7 @@ from firmware_host.commands import Ack, Kind
 from firmware_host.console.app import ConsoleLink
 from firmware_host.console.validate import Limits
 from firmware_host.ticklog import IDX, N_FIELDS
+from tests.firmware_host.console.aio import run
 
 T = 10.0  # s: the longest wait for anything
 
@@ -67,7 +68,7 @@ async def _talk(link: ConsoleLink) -> dict:
 
 def test_loop_and_server_processes_talk_through_shared_memory(link):
     assert link.url.startswith("http://127.0.0.1:")
-    out = asyncio.run(_talk(link))
+    out = run(_talk(link))
     assert out["role"] == "control" and out["tick_b"] == 55.0 and out["kind"] is Kind.ESTOP
     t_ns = out["ack"].pop("t_ns")
     assert t_ns > 0  # stamped on arrival
@@ -86,9 +87,78 @@ def test_server_ignores_sigint_and_close_ends_it_and_unlinks_the_blocks(link):
             async with s.get(link.url + "api/params") as r:
                 return r.status
 
-    assert asyncio.run(params()) == 200  # still serving: the loop process owns shutdown
+    assert run(params()) == 200  # still serving: the loop process owns shutdown
     assert proc.poll() is None
     link.close()
     assert proc.poll() is not None
     assert not any(os.path.exists(f"/dev/shm/{n}") for n in names)
     link.close()  # idempotent
+
+
+@pytest.mark.slow
+def test_console_run_on_the_sim_starts_on_command_and_ctrl_c_stops_both(tmp_path):
+    """The whole `console` command: URL printed, ARMED until START, RUNNING records reach a
+    client, Ctrl-C ends the loop (coils at zero in its last record) and the server with it."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "firmware_host", "console", "--config", "configs/sim.toml",
+         "--port", "0", "--out", str(tmp_path), "--duration", "60"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        url = None
+        while url is None:
+            line = proc.stdout.readline()
+            assert line, "console ended before printing its URL"
+            if line.startswith("console: http"):
+                url = line.split(" ", 1)[1].strip()
+
+        async def drive() -> list[str]:
+            states = []
+            async with aiohttp.ClientSession() as s:
+                ws = await s.ws_connect(url + "ws", headers={"Origin": _origin(url)})
+                while not states or states[-1] != "ARMED":  # coils at zero, until START
+                    m = await ws.receive(timeout=T)
+                    if m.type == aiohttp.WSMsgType.TEXT:
+                        d = json.loads(m.data)
+                        if d["type"] == "tick":
+                            states.append(d["state"])
+                            assert d["state"] != "RUNNING"  # not before START
+                            if d["state"] == "ARMED":
+                                assert d["b_gauss"] in (0.0, None)
+                await ws.send_json({"type": "cmd", "seq": 1, "kind": "START"})
+                while states[-1] != "RUNNING":
+                    m = await ws.receive(timeout=T)
+                    if m.type == aiohttp.WSMsgType.TEXT:
+                        d = json.loads(m.data)
+                        if d["type"] == "tick":
+                            states.append(d["state"])
+                await ws.close()
+            return states
+
+        states = run(drive())
+        assert "ARMED" in states and states[-1] == "RUNNING"
+        proc.send_signal(signal.SIGINT)
+        rest = proc.communicate(timeout=60)[0]
+        assert proc.returncode is not None
+        assert "run folder:" in rest
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    (run_dir,) = [d for d in tmp_path.iterdir() if d.is_dir()]
+    assert (run_dir / "summary.json").is_file() and (run_dir / "events.log").is_file()
+    last = (run_dir / "ticks.csv").read_text().strip().splitlines()
+    head, row = last[0].split(","), last[-1].split(",")
+    assert all(float(row[head.index(c)]) == 0.0 for c in ("i_x_amp", "i_y_amp", "i_z_amp"))
+
+    async def gone() -> bool:
+        try:
+            async with aiohttp.ClientSession() as s, s.get(url + "api/params"):
+                return False
+        except aiohttp.ClientConnectionError:
+            return True
+
+    assert run(gone())  # the server process ended with the loop

@@ -20,6 +20,7 @@ from firmware_host.console.slot import CommandSlot
 from firmware_host.console.validate import Limits
 from firmware_host.ticklog import IDX, N_FIELDS, STATE_NAMES
 from hal import CameraCalibration
+from tests.firmware_host.console.aio import run
 
 CAM = CameraCalibration()  # 10 px/mm, dish centre at (640, 512)
 UPGRADE = {
@@ -72,9 +73,9 @@ class Bench:
         for x in (self.records, self.frames, self.slot):
             x.close()
 
-    async def ws(self, origin: str | None = "", **kw):
-        headers = {"Origin": self.origin if origin == "" else origin} if origin is not None else {}
-        ws = await self.client.ws_connect("/ws", headers=headers, **kw)
+    async def ws(self, origin: str | None = "", headers: dict | None = None):
+        h = {"Origin": self.origin if origin == "" else origin} if origin is not None else {}
+        ws = await self.client.ws_connect("/ws", headers={**h, **(headers or {})})
         hello = await json_of(ws, "hello")
         return ws, hello
 
@@ -97,10 +98,6 @@ async def json_of(ws, kind: str) -> dict:
             d = json.loads(msg.data)
             if d["type"] == kind:
                 return d
-
-
-def run(coro):
-    return asyncio.run(asyncio.wait_for(coro, 30))
 
 
 def test_foreign_or_missing_origin_gets_403_and_no_socket(tmp_path):
@@ -333,6 +330,12 @@ def test_non_loopback_host_needs_the_token_then_a_cookie(tmp_path):
             ws, hello = await b.ws()
             assert hello["role"] == "control"
             await ws.close()
+            # bound to all addresses: the page's origin is whatever name the operator used
+            host = {"Host": "bench-pc.lab:8080"}
+            ws, _ = await b.ws(origin="http://bench-pc.lab:8080", headers=host)
+            await ws.close()
+            r = await b.client.get("/ws", headers={"Origin": "http://evil.example", **UPGRADE})
+            assert r.status == 403
 
     run(go())
 
