@@ -36,8 +36,11 @@ INSTALL_HINT = (
 
 
 def chromium_path() -> str | None:
-    path = os.environ.get("CHROMIUM", "/usr/bin/chromium")
-    return path if os.path.exists(path) else shutil.which("chromium")
+    """$CHROMIUM if set (and there), else Debian's /usr/bin/chromium, else chromium on PATH."""
+    if "CHROMIUM" in os.environ:
+        path = os.environ["CHROMIUM"]
+        return path if os.path.exists(path) else None
+    return "/usr/bin/chromium" if os.path.exists("/usr/bin/chromium") else shutil.which("chromium")
 
 
 def _missing(reason: str):
