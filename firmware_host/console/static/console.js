@@ -23,6 +23,7 @@ const st = {
   state: "—",
   reason: null,
   ticksIn: 0,
+  framesIn: 0, // JPEGs received; framesShown (view.js) counts those decoded and drawn
   acks: [],
   sent: [],
   heartbeatPaused: false,
@@ -60,6 +61,7 @@ const conn = new Connection({
   },
   path: (m) => view.setPath(m.points_px),
   frame: (_seq, _tNs, blob) => {
+    st.framesIn++;
     $("viewhint").hidden = true;
     view.pushFrame(blob);
   },
@@ -293,6 +295,7 @@ window.__consoleTest = {
     role: st.role,
     connected: conn.open,
     framesShown: view.framesShown,
+    framesIn: st.framesIn,
     ticksIn: st.ticksIn,
     tick: st.tick,
     acks: st.acks.slice(),

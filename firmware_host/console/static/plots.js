@@ -49,7 +49,10 @@ export class Plots {
           { stroke: "#7d8793", grid: { stroke: "#232932" }, ticks: { stroke: "#2a3039" } },
           { stroke: "#7d8793", grid: { stroke: "#232932" }, ticks: { stroke: "#2a3039" }, size: 44 },
         ],
-        series: [{}, ...c.series.map(([, label, color]) => ({ label, stroke: color, width: 1.25 }))],
+        series: [
+          {},
+          ...c.series.map(([, label, color]) => ({ label, stroke: color, width: 1.25, points: { show: false } })),
+        ],
       };
       const chart = new uPlot(opts, [[], ...c.series.map(() => [])], el);
       this.charts.push({ chart, keys: c.series.map(([k]) => k), el });

@@ -24,8 +24,14 @@ export class LiveView {
     this.decoding = false;
     this.nextBlob = null;
     this._bindMouse();
+    // redraw only when something changed: a software-rendered canvas (no GPU) costs as much
+    // per redraw as a frame decode, and the browser shares the machine with the loop
+    this.dirty = true;
     const loop = () => {
-      this.draw();
+      if (this.dirty || this.drag) {
+        this.dirty = false;
+        this.draw();
+      }
       requestAnimationFrame(loop);
     };
     requestAnimationFrame(loop);
@@ -35,6 +41,7 @@ export class LiveView {
     this.imageW = w;
     this.imageH = h;
     this.canvas.parentElement.style.aspectRatio = `${w} / ${h}`;
+    this.dirty = true;
   }
 
   // A JPEG arrived. Decode off the main path; while one decodes keep only the newest blob,
@@ -52,6 +59,7 @@ export class LiveView {
           this.bitmap?.close?.();
           this.bitmap = bmp;
           this.framesShown++;
+          this.dirty = true;
         } else {
           bmp.close?.();
         }
@@ -67,6 +75,7 @@ export class LiveView {
 
   setTick(t) {
     this.tick = t;
+    this.dirty = true;
     if (Number.isFinite(t.est_u_px) && Number.isFinite(t.est_v_px)) {
       this.trail.push([t.est_u_px, t.est_v_px]);
       if (this.trail.length > TRAIL_N) this.trail.splice(0, this.trail.length - TRAIL_N);
@@ -75,6 +84,7 @@ export class LiveView {
 
   setPath(pointsPx) {
     this.pathPx = pointsPx || [];
+    this.dirty = true;
   }
 
   // canvas size in device pixels follows its CSS box; image -> canvas: s * (u, v) + (ox, oy)
