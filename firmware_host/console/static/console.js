@@ -23,6 +23,7 @@ const st = {
   state: "—",
   reason: null,
   ticksIn: 0,
+  framesIn: 0, // JPEGs received; framesShown (view.js) counts those decoded and drawn
   acks: [],
   sent: [],
   heartbeatPaused: false,
@@ -60,6 +61,7 @@ const conn = new Connection({
   },
   path: (m) => view.setPath(m.points_px),
   frame: (_seq, _tNs, blob) => {
+    st.framesIn++;
     $("viewhint").hidden = true;
     view.pushFrame(blob);
   },
@@ -97,8 +99,6 @@ function setRole(role) {
   b.className = `badge role ${st.role}`;
   const disabled = st.role !== "control";
   for (const el of document.querySelectorAll("[data-control]")) el.disabled = disabled;
-  $("estop").disabled = disabled;
-  $("estop").title = disabled ? "view only: another client has control" : "E-STOP: coils to zero (Space or Esc)";
 }
 
 function logEvent(text, cls = "") {
@@ -137,11 +137,9 @@ for (const r of document.querySelectorAll("input[name=tool]")) {
 
 // ---------- controls ----------
 
+// Anyone watching may stop the coils (the server takes ESTOP from a viewer too); only the
+// controlling client may move them.
 function estop() {
-  if (st.role !== "control") {
-    logEvent("E-STOP: view only (another client has control)", "err");
-    return;
-  }
   send("ESTOP");
 }
 $("estop").addEventListener("click", estop);
@@ -252,7 +250,6 @@ function renderStatus(t) {
   $("lost").hidden = !lost;
   $("recbadge").hidden = !t.recording;
   if (document.activeElement !== $("record")) $("record").checked = Boolean(t.recording);
-  if (typeof t.manual === "boolean" && document.activeElement !== $("manual")) $("manual").checked = t.manual;
   $("s_phase").textContent = t.phase ?? "—";
   $("s_score").textContent = fmt(t.track_score, 2);
   $("s_b").textContent = fmt(t.b_gauss, 1, "G");
@@ -298,11 +295,13 @@ window.__consoleTest = {
     role: st.role,
     connected: conn.open,
     framesShown: view.framesShown,
+    framesIn: st.framesIn,
     ticksIn: st.ticksIn,
     tick: st.tick,
     acks: st.acks.slice(),
     sent: st.sent.slice(),
     manual: manual.last,
+    pathPx: view.pathPx,
   }),
 };
 
