@@ -120,7 +120,7 @@ def test_ten_million_rows_under_a_fixed_memory_ceiling():
     sinks. The records alone would be 4 GB; the process may grow by at most 24 MB after
     the first 10^5 rows, and its whole peak stays under 200 MB."""
     code = f"""
-        import json, resource, sys, time
+        import json, sys, time
         sys.path.insert(0, {str(ROOT)!r})
         import numpy as np
         from firmware_host import runlog, summary
@@ -128,6 +128,12 @@ def test_ten_million_rows_under_a_fixed_memory_ceiling():
         from servo import make_path
 
         runlog.format_rows = lambda names, rows: rows[:, :2].astype("<f4").tobytes()
+
+        def peak_kb():
+            # VmHWM: this process's own peak since exec. ru_maxrss is not: Linux carries it
+            # over exec from the parent, so a large pytest process would set the figure.
+            with open("/proc/self/status") as f:
+                return next(int(l.split()[1]) for l in f if l.startswith("VmHWM:"))
 
         class Null:
             def write(self, b): return len(b)
@@ -160,10 +166,10 @@ def test_ten_million_rows_under_a_fixed_memory_ceiling():
             n += k
             tl.spill(4096)
             if n >= 100_000 and "warm" not in rss:
-                rss["warm"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+                rss["warm"] = peak_kb()
         tl.close()
         acc.finish()
-        rss["end"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        rss["end"] = peak_kb()
         print(json.dumps({{"rss_kb": rss, "n": acc.n, "written": log.rows_written,
                           "rmsd": acc.disp["true"].rms(), "s": time.perf_counter() - t0}}))
     """
