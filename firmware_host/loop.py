@@ -194,6 +194,7 @@ class ClosedLoop:
             self.tick.frame_t_ns = first.frame.t_ns
             self.tick.last_frame = first.frame
             self.wd.start(first.arrival_ns, first.frame.seq, first.frame.t_ns)
+            self.records.start()  # the tables' files open now, not in a tick's slack
             sched = Scheduler(clock, period_ns)
             self.safety.arm()
             if self.operator is None:
