@@ -53,13 +53,17 @@ def probe_cpu(
     now_ns: Callable[[], int] = time.monotonic_ns,
     cpu_ns: Callable[[], int] = time.thread_time_ns,
     sleep_s: Callable[[float], None] = time.sleep,
+    stop: Callable[[], bool] | None = None,
 ) -> dict[str, object]:
     """Run the probe on one CPU (pinned; -1: wherever the OS puts it), at SCHED_FIFO
-    fifo_priority (None: as it is). Blocks duration_s. The clocks and the sleep are
-    injectable, so that the gap arithmetic is testable without waiting.
+    fifo_priority (None: as it is). Blocks duration_s, or until stop() returns True (asked
+    once per spin + sleep cycle: a probe beside a run of unknown length). The clocks and the
+    sleep are injectable, so that the gap arithmetic is testable without waiting.
 
-    Returns {"cpu", "fifo", "affinity", "duration_s", "gaps": [[t_ns, gap_ns, cpu_ns], ...],
-    "wake_late_ns": [...]}; t_ns on CLOCK_MONOTONIC, comparable across processes."""
+    Returns {"cpu", "fifo", "affinity", "duration_s", "t0_ns", "t1_ns",
+    "gaps": [[t_ns, gap_ns, cpu_ns], ...], "wake_late_ns": [...],
+    "wakes": [[t_wake_ns, late_ns], ...]}; t_ns on CLOCK_MONOTONIC, comparable across
+    processes; [t0_ns, t1_ns] is the time watched."""
     notes = {"cpu": cpu, "fifo": False, "affinity": False}
     if cpu >= 0:
         try:
@@ -78,15 +82,16 @@ def probe_cpu(
     spin_ns = int(spin_ms * 1e6)
     gaps: list[tuple[int, int, int]] = []
     wake_late: list[int] = []
+    wakes: list[tuple[int, int]] = []
     t_end = now() + int(duration_s * 1e9)
-    t = now()
-    while t < t_end:
-        stop = t + spin_ns
+    t = t0 = now()
+    while t < t_end and not (stop is not None and stop()):
+        spin_end = t + spin_ns
         # Thread CPU time is a system call: read it only at the spin's start and at a gap.
         # Between those the thread ran (no gap), so its CPU time there equals the wall time.
         prev = mark = t
         mark_cpu = cpu_now()
-        while t < stop:
+        while t < spin_end:
             t = now()
             if t - prev > thr:
                 c = cpu_now()
@@ -98,9 +103,12 @@ def probe_cpu(
         sleep_s(sleep_ms * 1e-3)
         t = now()
         wake_late.append(t - wake)
+        wakes.append((wake, t - wake))
     notes["duration_s"] = duration_s
+    notes["t0_ns"], notes["t1_ns"] = t0, t
     notes["gaps"] = [list(g) for g in gaps]
     notes["wake_late_ns"] = wake_late
+    notes["wakes"] = [list(w) for w in wakes]
     return notes
 
 

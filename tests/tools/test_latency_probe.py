@@ -67,6 +67,19 @@ def test_reads_closer_than_the_threshold_are_not_gaps_and_every_sleep_is_timed()
     assert len(r["wake_late_ns"]) == m.sleeps
 
 
+def test_each_wake_up_is_timed_and_stop_ends_the_probe_before_its_duration():
+    m = FakeMachine([], [40_000, 70_000, 0, 0])
+    r = probe_cpu(-1, 10.0, fifo_priority=None, now_ns=m.now, cpu_ns=m.cpu_now,
+                  sleep_s=m.sleep, stop=lambda: m.sleeps >= 3)  # fmt: skip
+    assert m.sleeps == 3  # asked once per cycle: three cycles, not the 10 s
+    # each wake-up: when the sleep should have ended, and how late it did (+1 read)
+    assert [w[1] for w in r["wakes"]] == [40_000 + READ_NS, 70_000 + READ_NS, READ_NS]
+    assert [w[1] for w in r["wakes"]] == r["wake_late_ns"]
+    assert r["t0_ns"] < r["wakes"][0][0] < r["wakes"][1][0] < r["wakes"][2][0] < r["t1_ns"]
+    # one 9 ms spin and a 1 ms sleep per cycle: the wake-ups are ~10 ms apart
+    assert 10_000_000 <= r["wakes"][1][0] - r["wakes"][0][0] <= 10_200_000
+
+
 def per_cpu(cpu, gaps, wake=(50_000,), duration_s=60.0):
     return {"cpu": cpu, "fifo": True, "affinity": True, "duration_s": duration_s,
             "gaps": [list(g) for g in gaps], "wake_late_ns": list(wake)}  # fmt: skip
