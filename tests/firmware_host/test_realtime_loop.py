@@ -29,6 +29,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,7 +98,9 @@ def rt_run(tmp_path_factory):
         return dev
 
     # below the loop's priority (it never delays a tick), above the render process's
-    watch = MachineWatch(probe_cpus, fifo_priority=cfg.timing.fifo_priority - 5)
+    watch = MachineWatch(
+        probe_cpus, fifo_priority=cfg.timing.fifo_priority - 5, loop_tid=threading.get_native_id()
+    )
     with pytest.MonkeyPatch.context() as mp, watch:
         mp.setattr(session, "build_devices", build)
         s, run_dir, result = session.execute(cfg, "O", tmp_path_factory.mktemp("rt"))
@@ -108,7 +111,9 @@ def rt_run(tmp_path_factory):
 @pytest.fixture(scope="module")
 def judged(rt_run) -> Disturbed:
     """The ticks to judge wall-clock figures on (~mask), and why the others were set aside."""
-    return rt_run.disturbed()
+    d = rt_run.disturbed()
+    print(f"real-clock run: {d.note()}")  # shown with -rA: how much of the run was judged
+    return d
 
 
 def _enough_judged(d: Disturbed) -> None:
@@ -163,14 +168,17 @@ def test_every_stage_p99_is_within_its_budget(rt_run, judged):
         assert p99 <= budget, f"{stage} p99 {p99:.3f} ms > {budget} ms; {judged.note()}"
 
 
-def test_each_tick_logs_its_cpu_time_page_faults_and_context_switches(rt_run):
+def test_each_tick_logs_its_cpu_time_page_faults_and_context_switches(rt_run, judged):
     result = rt_run.result
+    _enough_judged(judged)
     tick, cpu = result.timing.col("tick_us"), result.timing.col("tick_cpu_us")
     faults, switches = result.timing.col("page_faults"), result.timing.col("ctx_switches")
     assert np.isfinite(cpu).all() and (cpu > 0).all()
     # CPU time is spent within the tick's wall time: the two clocks are read a few us apart
-    # (~5 us here); a machine stall between those reads is charged to the thread, now and then
-    assert np.percentile(cpu - tick, 99) <= 50.0
+    # (~5 us here); a machine stall between those reads is charged to the thread: judged
+    # where the machine did not stall
+    excess = (cpu - tick)[~judged.mask]
+    assert np.percentile(excess, 99) <= 50.0, f"{np.percentile(excess, 99):.1f} us; {judged.note()}"
     assert np.median(cpu) >= 0.5 * np.median(tick)  # the loop thread ran its own ticks
     for v in (faults, switches):
         assert np.isfinite(v).all() and (v >= 0).all() and (v == np.round(v)).all()
