@@ -7,16 +7,27 @@ import json
 import numpy as np
 import pytest
 
+from firmware_host import session
 from firmware_host.session import execute, resolve_config
 
 CONFIG = "configs/sim.toml"
 
 
+# The frames' size does not matter to a test of the determinism of the loop: a quarter of
+# the pixels (the same 10 px/mm, the dish centre at the image centre) renders 4x faster.
+SMALL_FRAMES = [
+    "sim.camera.width_px=640",
+    "sim.camera.height_px=512",
+    "camera_map.u0_px=320",
+    "camera_map.v0_px=256",
+]
+
+
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    out = tmp_path_factory.mktemp("runs")
-    cfg = resolve_config(CONFIG, [])
-    return {p: execute(cfg, p, out) for p in ("O", "N")}
+def runs(sim_runs):
+    """The reference O and N runs (shared with test_servo_scenarios.py: tests/firmware_host/
+    conftest.py), at the full 1280 x 1024: the tracking figures below are about frames."""
+    return {p: sim_runs.get(p) for p in ("O", "N")}
 
 
 @pytest.mark.parametrize("path", ["O", "N"])
@@ -92,13 +103,14 @@ def test_summary_has_every_figure_the_issue_names(runs):
         assert s["stage_ms"][stage]["p50"] > 0.0
 
 
-def test_same_config_and_seed_give_byte_identical_tick_logs(tmp_path):
-    cfg = resolve_config(CONFIG, ["run.duration_s=4.0"])
+def test_same_config_and_seed_give_byte_identical_tick_logs(tmp_path, monkeypatch):
+    monkeypatch.setattr(session.plots, "write_all", lambda *a, **k: None)  # not under test
+    cfg = resolve_config(CONFIG, ["run.duration_s=4.0", *SMALL_FRAMES])
     _, a, _ = execute(cfg, "N", tmp_path / "a")
     _, b, _ = execute(cfg, "N", tmp_path / "b")
     ta, tb = (a / "ticks.csv").read_bytes(), (b / "ticks.csv").read_bytes()
     assert len(ta.splitlines()) == 401
     assert ta == tb
-    other = resolve_config(CONFIG, ["run.duration_s=4.0", "sim.seed=2"])
+    other = resolve_config(CONFIG, ["run.duration_s=4.0", "sim.seed=2", *SMALL_FRAMES])
     _, c, _ = execute(other, "N", tmp_path / "c")
     assert (c / "ticks.csv").read_bytes() != ta

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_host.session import execute, resolve_config
+from firmware_host.session import resolve_config
 from servo import SpeedModel, make_path
 
 CONFIG = "configs/sim.toml"
@@ -22,13 +22,14 @@ SCENARIOS = {"reference": [], "stressed": STRESSED}
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    out = tmp_path_factory.mktemp("scenario_runs")
+def runs(sim_runs):
+    """Each scenario's O and N run; the reference ones are test_closed_loop.py's too (shared:
+    tests/firmware_host/conftest.py)."""
     res = {}
     for scen, sets in SCENARIOS.items():
         cfg = resolve_config(CONFIG, sets)
         for p in ("O", "N"):
-            s, _, _ = execute(cfg, p, out / scen)
+            s, _, _ = sim_runs.get(p, tuple(sets), with_plots=False)
             # summary.json's ideal time: path length / the model's speed at b_nominal and f
             v_nom = SpeedModel.from_params(cfg.servo.model).speed_mm_s(
                 cfg.servo.b_nominal_gauss, cfg.servo.f_hz

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from firmware_host import session
 from firmware_host.calibration import (
     Calibration,
     apply_calibration,
@@ -22,12 +23,17 @@ from servo import SpeedModelParams
 from tools import characterize as ch
 
 CONFIG = "configs/sim.toml"
+# The swims go along y = 0 (tools.characterize): a strip of the full width, a quarter of the
+# height (+-12.8 mm at 10 px/mm) holds them and renders 4x faster; a frame test this is not.
+STRIP = ["sim.camera.height_px=256", "camera_map.v0_px=128"]
 
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("char")
-    report = ch.characterize(CONFIG, out, quick=True, quiet=True)
+    with pytest.MonkeyPatch.context() as mp:  # each swim's own plots are not under test
+        mp.setattr(session.plots, "write_all", lambda *a, **k: None)
+        report = ch.characterize(CONFIG, out, quick=True, quiet=True, sets=STRIP)
     return out, report
 
 
@@ -125,9 +131,10 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert "sim.nope" in capsys.readouterr().err
 
 
-def test_progress_is_shown_per_swim(tmp_path, capsys):
+def test_progress_is_shown_per_swim(tmp_path, capsys, monkeypatch):
     # two short swims are enough to see the progress (no fit: too few for one)
-    swims, _ = ch.run_swims(CONFIG, tmp_path, [(60.0, 11.0), (70.0, 20.0)], swim_s=1.2)
+    monkeypatch.setattr(session.plots, "write_all", lambda *a, **k: None)  # not under test
+    swims, _ = ch.run_swims(CONFIG, tmp_path, [(60.0, 11.0), (70.0, 20.0)], sets=STRIP, swim_s=1.2)
     err = capsys.readouterr().err
     assert "2/2" in err and "B 70 G f 20 Hz" in err
     assert [s.sign for s in swims] == [1.0, -1.0]  # alternate directions
