@@ -373,3 +373,105 @@ def test_gc_policy_collects_only_when_asked_and_restores_automatic_gc():
     finally:
         g.stop()
     assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+# ---- the budget arithmetic, exact: a fake perf counter on the virtual clock ----------------
+class _StageCosts:
+    """time.perf_counter_ns stand-in that moves only inside a stage's own call, by a cost
+    scripted on the tick's deadline (on the virtual clock no time passes during a tick)."""
+
+    def __init__(self, clock_now) -> None:
+        self.t_ns = 0
+        self.now = clock_now
+        self.written: list[int] = []
+
+    def perf_counter_ns(self) -> int:
+        return self.t_ns
+
+    def costly(self, fn, cost_ns):
+        def call(*a, **k):
+            self.t_ns += cost_ns(self.now())
+            return fn(*a, **k)
+
+        return call
+
+
+PERIOD_NS = 10_000_000
+
+
+def _k(t_ns: int) -> int:
+    return int(t_ns) // PERIOD_NS
+
+
+COSTS_NS = {  # stage -> cost of its call at deadline t; over budget on some ticks, by design
+    "camera": lambda t: 300_000 + (800_000 if _k(t) % 10 == 0 else 0),  # 1.1 ms > 1 ms
+    "track": lambda t: 1_200_000 + (1_300_000 if _k(t) % 7 == 3 else 0),  # 2.5 ms > 2 ms
+    "estimate": lambda t: 400_000,
+    "control": lambda t: 100_000 + (500_000 if _k(t) % 13 == 5 else 0),  # 0.6 ms > 0.5 ms
+    "actuate": lambda t: 50_000,
+}
+
+
+def test_stage_times_and_over_budget_counts_are_exact_on_a_fake_perf_counter(tmp_path, monkeypatch):
+    import time
+
+    sets = ["run.duration_s=3.0", "sim.camera.width_px=640", "sim.camera.height_px=512",
+            "camera_map.u0_px=320", "camera_map.v0_px=256"]  # fmt: skip
+    cfg = session.resolve_config(CONFIG, sets)
+    made = {}
+    real_build, real_make_loop = session.build_devices, session.make_loop
+
+    def build(c, start):
+        dev = real_build(c, start)
+        costs = made["costs"] = _StageCosts(dev.clock.now_ns)
+        monkeypatch.setattr(time, "perf_counter_ns", costs.perf_counter_ns)
+        dev.camera.read = costs.costly(dev.camera.read, COSTS_NS["camera"])
+        write = dev.coils.write
+
+        def write_logged(currents, t_apply_ns):
+            costs.written.append(dev.clock.now_ns())
+            return write(currents, t_apply_ns)
+
+        dev.coils.write = costs.costly(write_logged, COSTS_NS["actuate"])
+        return dev
+
+    def make_loop(c, devices, servo, log):
+        loop = real_make_loop(c, devices, servo, log)
+        costs = made["costs"]
+        servo.step = costs.costly(servo.step, COSTS_NS["control"])
+        loop.tracker.update = costs.costly(loop.tracker.update, COSTS_NS["track"])
+        loop.est.update = costs.costly(loop.est.update, COSTS_NS["estimate"])
+        return loop
+
+    monkeypatch.setattr(session, "build_devices", build)
+    monkeypatch.setattr(session, "make_loop", make_loop)
+    monkeypatch.setattr(session.plots, "write_all", lambda *a, **k: None)  # not under test
+    s, _, result = session.execute(cfg, "O", tmp_path)
+    tm, tk = result.timing, result.ticks
+    t = tm.col("t_ns").astype(np.int64)
+    assert tm.n == int(3.0 * cfg.run.rate_hz) and np.all(np.diff(t) == PERIOD_NS)
+    tracked = np.isfinite(tk.col("meas_x_mm"))  # a frame came and the tracker ran on it
+    written = np.isin(t, made["costs"].written)  # the coils were written in this tick
+    assert tracked.sum() > 0.9 * tm.n and written.sum() > 0.9 * tm.n
+    want_ns = {
+        "camera": np.array([COSTS_NS["camera"](x) for x in t]),
+        "track": np.where(tracked, [COSTS_NS["track"](x) for x in t], 0),
+        "estimate": np.where(tracked, COSTS_NS["estimate"](0), 0),
+        "control": np.array([COSTS_NS["control"](x) for x in t]),
+        "actuate": np.where(written, COSTS_NS["actuate"](0), 0),
+    }
+    want_ns["tick"] = sum(want_ns.values())
+    for stage in STAGES:
+        v = tm.col(f"{stage}_us")
+        assert np.array_equal(v, want_ns[stage] / 1e3), stage
+        over = int(np.count_nonzero(want_ns[stage] > cfg.timing.budget_ms(stage) * 1e6))
+        assert result.over_budget[stage] == over, stage
+        assert s["stage_ms"][stage]["p99"] == round(float(np.percentile(v / 1e3, 99)), 4)
+    # the script puts each stage over its budget on a known set of ticks
+    assert result.over_budget["camera"] == np.count_nonzero(t // PERIOD_NS % 10 == 0)
+    assert result.over_budget["track"] == np.count_nonzero(tracked & (t // PERIOD_NS % 7 == 3))
+    assert result.over_budget["control"] == np.count_nonzero(t // PERIOD_NS % 13 == 5)
+    assert result.over_budget["estimate"] == result.over_budget["actuate"] == 0
+    assert 0 < result.over_budget["tick"] < result.over_budget["track"]
+    # no time passes on the virtual clock during a tick: no deadline is missed
+    assert result.deadline_misses == 0 and np.all(tm.col("skipped") == 0)
