@@ -15,8 +15,9 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VPY) -m firmware_host run --config configs/sim.toml --path O --out runs/
 
+# Two workers: the real-clock tests on one (in turn), the rest beside them (tests/conftest.py).
 test: $(STAMP)
-	$(VPY) -m pytest -q
+	$(VPY) -m pytest -q -n 2 --dist loadgroup
 
 lint: $(STAMP)
 	$(VPY) -m ruff check .

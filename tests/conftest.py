@@ -16,7 +16,25 @@ def pytest_addoption(parser):
     parser.addoption("--hardware", action="store_true", help="run tests that need the bench")
 
 
+# `make test` runs the suite on two pytest-xdist workers (--dist loadgroup). A group's tests
+# run on one worker, one after another:
+# - realtime: runs on the wall clock at SCHED_FIFO (two at once would take each other's CPU);
+#   the rest of the suite runs beside them on the other worker, which they are built to bear
+#   (tests/firmware_host/test_realtime_loop.py judges only what the loop controls);
+# - sim_runs: modules sharing the session's closed-loop runs (tests/firmware_host/conftest.py).
+XDIST_GROUPS = {
+    "tests/firmware_host/test_realtime_loop.py": "realtime",
+    "tests/tools/test_timing_audit.py": "realtime",
+    "tests/firmware_host/test_closed_loop.py": "sim_runs",
+    "tests/firmware_host/test_servo_scenarios.py": "sim_runs",
+}
+
+
 def pytest_collection_modifyitems(config, items):
+    for item in items:
+        group = XDIST_GROUPS.get(item.nodeid.split("::")[0])
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
     if config.getoption("--hardware"):
         return
     skip = pytest.mark.skip(reason="needs the real bench: run with --hardware on the lab PC")
