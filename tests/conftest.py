@@ -21,7 +21,9 @@ def pytest_addoption(parser):
 # - realtime: runs on the wall clock at SCHED_FIFO (two at once would take each other's CPU);
 #   the rest of the suite runs beside them on the other worker, which they are built to bear
 #   (tests/firmware_host/test_realtime_loop.py judges only what the loop controls);
-# - sim_runs: modules sharing the session's closed-loop runs (tests/firmware_host/conftest.py).
+# - sim_runs: modules sharing the session's closed-loop runs (tests/firmware_host/conftest.py);
+# - every other module is a group of its own, so that its module-scoped fixtures (a rendered
+#   scene, a closed-loop run) are made once, not once per worker.
 XDIST_GROUPS = {
     "tests/firmware_host/test_realtime_loop.py": "realtime",
     "tests/tools/test_timing_audit.py": "realtime",
@@ -32,9 +34,8 @@ XDIST_GROUPS = {
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        group = XDIST_GROUPS.get(item.nodeid.split("::")[0])
-        if group is not None:
-            item.add_marker(pytest.mark.xdist_group(group))
+        module = item.nodeid.split("::")[0]
+        item.add_marker(pytest.mark.xdist_group(XDIST_GROUPS.get(module, module)))
     if config.getoption("--hardware"):
         return
     skip = pytest.mark.skip(reason="needs the real bench: run with --hardware on the lab PC")

@@ -41,20 +41,22 @@ WIDE = [
 
 # kind -> (FaultyCamera kind, its keyword arguments, config overrides, words in the reason)
 FAULTS = {
-    "camera timeout": ("freeze", {}, ["safety.camera_timeout_s=0.1"], "camera timeout"),
+    # timeouts well above a shared VM's stalls, which must not trip them before the fault
+    "camera timeout": ("freeze", {}, ["safety.camera_timeout_s=0.5"], "camera timeout"),
     "stale frame": ("stale", {}, [], "stale frame"),
     "camera error": ("error", {}, [], "camera error: OSError"),
-    "tracker lost": ("blank", {}, ["safety.lost_timeout_s=0.1"], "tracker lost"),
+    "tracker lost": ("blank", {}, ["safety.lost_timeout_s=0.5"], "tracker lost"),
     "miss streak": (
         "stall",
         {"stall_ns": 12_000_000, "count": 3},
         ["safety.max_miss_streak=3"],
         "3 consecutive deadline misses",
     ),
+    # far above the stalls of a shared VM (tens of ms), which must not trip it first
     "hard limit": (
         "stall",
-        {"stall_ns": 30_000_000},
-        ["safety.tick_hard_limit_ms=25"],
+        {"stall_ns": 300_000_000},
+        ["safety.tick_hard_limit_ms=250"],
         "tick over the hard limit",
     ),
     "region": ("push", {"push_mm": 0.4}, ["safety.region_radius_mm=24"], "outside the allowed"),
