@@ -19,8 +19,9 @@ demo: $(STAMP)
 console: $(STAMP)
 	$(VPY) -m firmware_host console --config configs/sim.toml --port 8080 --out runs/
 
+# Two workers: the real-clock tests on one (in turn), the rest beside them (tests/conftest.py).
 test: $(STAMP)
-	$(VPY) -m pytest -q
+	$(VPY) -m pytest -q -n 2 --dist loadgroup
 
 lint: $(STAMP)
 	$(VPY) -m ruff check .
