@@ -117,10 +117,10 @@ def test_ten_million_rows_under_a_fixed_memory_ceiling():
     """10^7 ticks through the ring, the spills and the summary's accumulators, in a fresh
     process. The CSV text is replaced by a short binary row (formatting 5 * 10^8 cells
     would take minutes; it is bounded per chunk anyway) and the files are /dev/null-like
-    sinks. The records alone would be 4 GB; the process may grow by at most 24 MB after
-    the first 10^5 rows, and its whole peak stays under 200 MB."""
+    sinks. The records alone would be 4 GB; the process's peak resident memory (VmHWM) may
+    grow by at most 24 MB after the first 10^5 rows, and stays under 200 MB."""
     code = f"""
-        import json, resource, sys, time
+        import json, sys, time
         sys.path.insert(0, {str(ROOT)!r})
         import numpy as np
         from firmware_host import runlog, summary
@@ -151,6 +151,11 @@ def test_ten_million_rows_under_a_fixed_memory_ceiling():
         block[np.arange(4096) % 8 != 0, IDX["true_x_mm"]] = np.nan
         for name in ("tick_us", "camera_us", "latency_us", "start_late_us"):
             block[:, IDX[name]] = rng.gamma(2.0, 300.0, 4096)
+        def peak_kb():  # this process's own peak (ru_maxrss would count the parent's too:
+            # Linux carries the forking process's high-water mark across exec)
+            with open("/proc/self/status") as f:
+                return int(next(x for x in f if x.startswith("VmHWM")).split()[1])
+
         n, rss = 0, {{}}
         t0 = time.perf_counter()
         while n < 10**7:
@@ -160,10 +165,10 @@ def test_ten_million_rows_under_a_fixed_memory_ceiling():
             n += k
             tl.spill(4096)
             if n >= 100_000 and "warm" not in rss:
-                rss["warm"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+                rss["warm"] = peak_kb()
         tl.close()
         acc.finish()
-        rss["end"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        rss["end"] = peak_kb()
         print(json.dumps({{"rss_kb": rss, "n": acc.n, "written": log.rows_written,
                           "rmsd": acc.disp["true"].rms(), "s": time.perf_counter() - t0}}))
     """
