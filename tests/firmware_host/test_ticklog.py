@@ -129,12 +129,6 @@ def test_ten_million_rows_under_a_fixed_memory_ceiling():
 
         runlog.format_rows = lambda names, rows: rows[:, :2].astype("<f4").tobytes()
 
-        def peak_kb():
-            # VmHWM: this process's own peak since exec. ru_maxrss is not: Linux carries it
-            # over exec from the parent, so a large pytest process would set the figure.
-            with open("/proc/self/status") as f:
-                return next(int(l.split()[1]) for l in f if l.startswith("VmHWM:"))
-
         class Null:
             def write(self, b): return len(b)
             def seek(self, *a): return 0
