@@ -10,13 +10,18 @@ map, boxes and points inside the frame, at most 4096 points.
 from __future__ import annotations
 
 import math
+import tempfile
 from dataclasses import asdict, dataclass, field
+from pathlib import Path as FsPath
 
 import numpy as np
 
 from firmware_host.commands import Command, Kind
 from firmware_host.console.slot import MAX_POINTS
 from hal import CameraCalibration
+from servo.path_files import load_path
+
+MAX_UPLOAD_CHARS = 2_000_000  # a drawing's file, not a data set
 
 PATH_NAMES = ("O", "N", "line", "square", "figure8")
 _NO_ARGS = {Kind.ESTOP, Kind.REARM, Kind.START, Kind.PAUSE, Kind.STOP, Kind.HEARTBEAT}
@@ -127,6 +132,38 @@ def _points_mm(lim: Limits, cam: CameraCalibration, points_px) -> np.ndarray:
     return mm
 
 
+def _uploaded_mm(lim: Limits, name: str, text: object) -> np.ndarray:
+    """An uploaded path file (its text), read by servo.path_files as `run --path FILE` reads
+    it (CSV in world mm; SVG scaled into the dish), checked inside the dish; (k, 2) mm."""
+    suffix = FsPath(name).suffix.lower()
+    if suffix not in (".csv", ".svg"):
+        raise Invalid(f"SET_PATH: upload a .csv or .svg file, not {name[:60]!r}")
+    if not isinstance(text, str) or len(text) > MAX_UPLOAD_CHARS:
+        raise Invalid(
+            f"SET_PATH: {name[:60]}: the file must be text of at most {MAX_UPLOAD_CHARS} characters"
+        )
+    with tempfile.TemporaryDirectory(prefix="console-upload-") as d:
+        f = FsPath(d) / f"upload{suffix}"
+        f.write_text(text, encoding="utf-8")
+        try:
+            path = load_path(f)
+        except ValueError as e:
+            raise Invalid(f"SET_PATH: {name[:60]}: {str(e).replace(str(f), name[:60])}") from None
+    mm = np.asarray(path.points_mm, dtype=np.float64)
+    if path.closed:  # the loop follows the points as given: close the loop explicitly
+        mm = np.vstack([mm, mm[:1]])
+    if len(mm) > MAX_POINTS:
+        raise Invalid(f"SET_PATH: {name[:60]} flattens to {len(mm)} points, at most {MAX_POINTS}")
+    r = np.hypot(mm[:, 0], mm[:, 1])
+    if (r > lim.region_radius_mm).any():
+        i = int(np.argmax(r))
+        raise Invalid(
+            f"SET_PATH: {name[:60]}: point {i} is {r[i]:.1f} mm from the dish centre, outside "
+            f"safety.region_radius_mm {lim.region_radius_mm:g} mm"
+        )
+    return mm
+
+
 def check(msg: dict, lim: Limits, cam: CameraCalibration, seq: int, t_ns: int) -> Command:
     """The page's `cmd` message as a Command with the server's own seq and arrival time;
     raises Invalid with an operator-readable reason."""
@@ -173,6 +210,10 @@ def check(msg: dict, lim: Limits, cam: CameraCalibration, seq: int, t_ns: int) -
         if msg.get("points_px"):
             name = str(msg.get("name") or "drawn")[:31]
             points = _points_mm(lim, cam, msg["points_px"])
+        elif msg.get("text") is not None:  # an uploaded .csv / .svg file, parsed here
+            name = str(msg.get("name") or "upload")
+            points = _uploaded_mm(lim, name, msg["text"])
+            name = name[:31]
         else:
             name = str(msg.get("name", ""))
             if name not in lim.paths:

@@ -184,6 +184,10 @@ def test_command_round_trip_stamped_on_arrival_and_acked_with_the_tick(tmp_path)
         ({"kind": "SET_PATH", "points_px": [[640, 512], [640 + 490, 512]]}, "outside safety"),
         ({"kind": "SET_PATH", "points_px": [[640, 512]] * 4097}, "at most 4096"),
         ({"kind": "SET_PATH", "name": "spiral"}, "unknown path"),
+        ({"kind": "SET_PATH", "name": "p.csv", "text": "x_mm,y_mm\n0,0\n60,0\n"}, "outside"),
+        ({"kind": "SET_PATH", "name": "p.csv", "text": "x_mm,y_mm\n0,0\n"}, "at least 2"),
+        ({"kind": "SET_PATH", "name": "p.txt", "text": "0,0\n1,1\n"}, ".csv or .svg"),
+        ({"kind": "SET_PATH", "name": "p.svg", "text": "<svg"}, "p.svg"),
         ({"kind": "SELECT_BOX", "args": [2500, 10, 100, 50]}, "outside the frame"),
         ({"kind": "SELECT_POINT", "args": [-5, 10]}, "outside the frame"),
         ({"kind": "RECORD", "args": [2]}, "0 or 1"),
@@ -217,6 +221,21 @@ def test_drawn_path_goes_to_the_loop_in_mm_and_back_to_pages_in_px(tmp_path):
             b.slot.ack(Ack(cmd.seq, True, "path drawn", 10))
             path = await json_of(ws, "path")
             assert path["name"] == "drawn" and path["points_px"] == px
+
+    run(go())
+
+
+def test_uploaded_csv_path_goes_to_the_loop_in_mm_as_the_file_says(tmp_path):
+    async def go():
+        async with Bench(tmp_path) as b:
+            ws, _ = await b.ws()
+            await json_of(ws, "path")
+            text = "x_mm,y_mm\n0,0\n10,0\n10,-5\n"
+            await ws.send_json({"type": "cmd", "seq": 1, "kind": "SET_PATH",
+                                "name": "lab.csv", "text": text})  # fmt: skip
+            cmd = await b.loop_takes()
+            np.testing.assert_allclose(cmd.points_mm, [[0, 0], [10, 0], [10, -5]])
+            assert cmd.name == "lab.csv"
 
     run(go())
 
