@@ -24,6 +24,7 @@ import numpy as np
 
 from hal.camera_calibration import CameraCalibration
 from hal.coil_calibration import CoilCalibration
+from hal.current_limits import CurrentLimits
 from hal.messages import wrap_angle
 from hal.protocols import Clock
 from sim_hal.camera import SimCamera
@@ -66,7 +67,11 @@ class SimBench:
             params.swimmer, params.disturbance, params.dish_radius_mm, start_pose, rng_swimmer
         )
         self.coil_model = CoilModel(params.amplifiers, coil_cal)
-        self.coils = SimCoilDriver(self._advance, sense=lambda: self.coil_model.i_amp)
+        # the same limits as a real backend built from this calibration (firmware_host.devices)
+        limits = CurrentLimits.from_calibration(coil_cal, params.f_max_hz)
+        self.coils = SimCoilDriver(
+            self._advance, sense=lambda: self.coil_model.i_amp, limits=limits
+        )
         self.renderer = SwimmerRenderer(
             params.camera, params.swimmer, camera_cal, params.dish_radius_mm, rng_scene, features
         )

@@ -14,6 +14,7 @@ import math
 import operator
 from collections.abc import Callable
 
+from hal.current_limits import CurrentLimits
 from hal.messages import SinusoidSet
 from hal.protocols import ZeroReport
 
@@ -26,15 +27,23 @@ def _nothing() -> None:
 
 
 class SimCoilDriver:
-    """hal.CoilDriver for the simulated bench."""
+    """hal.CoilDriver for the simulated bench.
+
+    With limits (as SimBench always builds it, from the config's coil calibration), write()
+    refuses what the real backends refuse, with the same CurrentLimitError and message
+    (hal.current_limits): a command the bench would refuse must not pass in simulation.
+    Without limits (a bare driver in a unit test) it refuses only non-finite or negative
+    values."""
 
     def __init__(
         self,
         advance: Callable[[], None] = _nothing,
         sense: Callable[[], tuple[float, float, float]] | None = None,
+        limits: CurrentLimits | None = None,
     ) -> None:
         self._advance = advance  # brings the world up to clock.now_ns() before a change
         self._sense = sense  # the coils' actual current amplitudes (the bench's coil model)
+        self.limits = limits
         self.is_open = False
         self.is_armed = False
         self.last_command: SinusoidSet = SinusoidSet.zero()  # last command written (or zero)
@@ -65,16 +74,21 @@ class SimCoilDriver:
     def write(self, currents: SinusoidSet, t_apply_ns: int) -> None:
         """Command these currents from the first physics step at or after t_apply_ns. RT-safe.
 
-        A later write replaces every pending command due at or after its own t_apply_ns."""
+        A later write replaces every pending command due at or after its own t_apply_ns.
+        Raises CurrentLimitError (a ValueError) for a command outside the limits, as the real
+        backends do; nothing is queued then."""
         if not self.is_armed:
             raise RuntimeError("SimCoilDriver.write() before arm() (or after safe()/close())")
         t_apply_ns = operator.index(t_apply_ns)
-        f = currents.f_hz
-        if not (math.isfinite(f) and f >= 0.0):
-            raise ValueError(f"SimCoilDriver.write: f_hz = {f!r} (must be finite, >= 0)")
-        for a, ph in zip(currents.amp_a, currents.phase_rad, strict=True):
-            if not (math.isfinite(a) and a >= 0.0 and math.isfinite(ph)):
-                raise ValueError(f"SimCoilDriver.write: bad amplitude/phase {a!r}/{ph!r}")
+        if self.limits is not None:
+            currents = self.limits.check(currents)  # rounding excess clipped, as on the bench
+        else:
+            f = currents.f_hz
+            if not (math.isfinite(f) and f >= 0.0):
+                raise ValueError(f"SimCoilDriver.write: f_hz = {f!r} (must be finite, >= 0)")
+            for a, ph in zip(currents.amp_a, currents.phase_rad, strict=True):
+                if not (math.isfinite(a) and a >= 0.0 and math.isfinite(ph)):
+                    raise ValueError(f"SimCoilDriver.write: bad amplitude/phase {a!r}/{ph!r}")
         self._advance()
         (ax, ay, az), (px, py, pz) = currents.amp_a, currents.phase_rad
         # the envelope of amp cos(theta + phase) is amp exp(j phase)

@@ -138,6 +138,14 @@ class SimParams:
         1.0, "ms", 0.01, 10.0, "fixed physics step; coil commands take effect on this grid"
     )
     dish_radius_mm: float = param(50.0, "mm", 5.0, 1000.0, "inner radius of the dish")
+    f_max_hz: float = param(
+        100.0,
+        "Hz",
+        0.0,
+        1000.0,
+        "highest carrier frequency the simulated DAQ accepts (like nidaq.f_max_hz); the "
+        "per-axis current limits are the [coils] i_max_amp_*",
+    )
     swimmer: SwimmerParams = section(SwimmerParams)
     disturbance: DisturbanceParams = section(DisturbanceParams)
     camera: SimCameraParams = section(SimCameraParams)

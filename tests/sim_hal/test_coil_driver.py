@@ -2,11 +2,14 @@ import math
 
 import pytest
 
-from hal import CoilDriver, FieldCommand, SinusoidSet
+from hal import CameraCalibration, CoilCalibration, CoilDriver, FieldCommand, SinusoidSet
+from hal.current_limits import CurrentLimitError, CurrentLimits
 from hal.protocols import ZeroReport
-from sim_hal import SimCoilDriver
+from sim_hal import SimBench, SimCoilDriver, SimParams
 
 from .helpers import COIL_CAL, make_bench
+
+CAM_CAL = CameraCalibration()
 
 S = SinusoidSet(11.0, (1.0, 2.0, 3.0), (0.0, math.pi, -0.5 * math.pi))
 
@@ -147,3 +150,49 @@ def test_an_injected_stuck_zero_keeps_the_coils_on_and_is_reported_unconfirmed()
     assert b.coils.safe().confirmed  # the retry zeroes them
     b.clock.advance(20_000_000)
     assert max(b.truth().i_amp) < 1e-6
+
+
+def _armed_bench_driver(**sim):
+    b = make_bench(SimParams(**sim))
+    return b, b.coils
+
+
+def test_bench_driver_refuses_a_current_over_its_axis_limit_like_the_real_backends():
+    b, d = _armed_bench_driver()
+    limits = CurrentLimits.from_calibration(COIL_CAL, SimParams().f_max_hz)
+    assert d.limits == limits  # the config's coil calibration, as a real backend gets it
+    ok = SinusoidSet(11.0, (5.0, 1.0, 0.0), (0.0, 0.0, 0.0))
+    d.write(ok, 0)
+    over = SinusoidSet(11.0, (1.0, 5.5, 0.0), (0.0, 0.0, 0.0))
+    with pytest.raises(CurrentLimitError) as e:
+        d.write(over, 10_000_000)
+    # the message every real backend gives: it comes from the same check
+    with pytest.raises(CurrentLimitError) as real:
+        limits.check(over)
+    assert str(e.value) == str(real.value) == "axis y: 5.5 A over the limit of 5 A"
+    assert d.last_command == ok and d.writes == 1  # nothing queued
+    b.clock.advance(20_000_000)
+    b.truth()
+    assert d.active == ok
+
+
+def test_bench_driver_refuses_a_frequency_over_f_max_and_clips_rounding_only():
+    b, d = _armed_bench_driver(f_max_hz=40.0)
+    with pytest.raises(CurrentLimitError, match=r"f_hz = 41.0 outside \[0, 40.0\] Hz"):
+        d.write(SinusoidSet(41.0, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0)), 0)
+    assert d.writes == 0
+    a = 5.0 * (1.0 + 1e-12)  # currents_for's a * (lim / a) rounding: clipped to the limit
+    d.write(SinusoidSet(11.0, (a, 0.0, 0.0), (0.0, 0.0, 0.0)), 0)
+    assert d.last_command.amp_a == (5.0, 0.0, 0.0)
+
+
+def test_bench_driver_limits_follow_the_coil_calibration():
+    cal = CoilCalibration(gauss_per_amp=(20.0, 20.0, 20.0), i_max_amp=(5.0, 2.0, 3.0))
+    b = SimBench(SimParams(), cal, CAM_CAL, (0.0, 0.0, 0.0))
+    b.coils.open()
+    b.coils.arm()
+    assert b.coils.limits.i_max_amp == (5.0, 2.0, 3.0)
+    with pytest.raises(CurrentLimitError, match="axis z: 3.1 A over the limit of 3 A"):
+        b.coils.write(SinusoidSet(11.0, (0.0, 0.0, 3.1), (0.0, 0.0, 0.0)), 0)
+    # the loop's own synthesis stays within them: currents_for scales down to the limits
+    b.coils.write(cal.currents_for(FieldCommand(200.0, 11.0, 0.3)), 0)
