@@ -23,14 +23,3 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "hardware" in item.keywords:
             item.add_marker(skip)
-
-
-@pytest.fixture(autouse=True, scope="session")
-def _sim_coils_confirm_zero():
-    """Bridge until SimCoilDriver.safe() returns its own hal.ZeroReport (backends branch):
-    see tests/sim_confirm.py. Session scope: before any module-scoped run fixture."""
-    from tests.sim_confirm import install
-
-    undo = install()
-    yield
-    undo()

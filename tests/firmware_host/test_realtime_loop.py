@@ -163,8 +163,6 @@ def test_sigint_zeroes_the_coils_flushes_the_log_and_exits_non_zero(tmp_path):
         import signal, sys
         from firmware_host import cli, session
         from sim_hal.faults import FaultyCamera, Trigger
-        from tests.sim_confirm import install
-        install()
         build = session.build_devices
         def with_signal(cfg, start):
             dev = build(cfg, start)
