@@ -98,6 +98,18 @@ class CameraReport(Protocol):
 
 
 @runtime_checkable
+class FiniteCamera(Protocol):
+    """A camera whose frames come to an end (a replayed video: hal.backends.opencv_camera).
+
+    finished: every frame was delivered (also set when the file was cut short, but then the
+    read that found the cut raised, and that is a fault). frames_delivered: frames read so
+    far. A live camera of the same class keeps finished False."""
+
+    finished: bool
+    frames_delivered: int
+
+
+@runtime_checkable
 class ClockStats(Protocol):
     """A clock that keeps figures on its own precision (firmware_host.realtime.RealtimeClock)."""
 
@@ -113,6 +125,7 @@ class Capabilities:
     dead_man_ms: float  # 0: no hardware dead-man
     camera_report: CameraReport | None
     clock_stats: ClockStats | None
+    finite_camera: FiniteCamera | None = None  # a replay: the run ends STOPPED at its end
 
     @classmethod
     def of(cls, dev: Devices) -> Capabilities:
@@ -124,6 +137,7 @@ class Capabilities:
             dead_man_ms=float(coils.dead_man_ms) if dead_man else 0.0,
             camera_report=dev.camera if isinstance(dev.camera, CameraReport) else None,
             clock_stats=dev.clock if isinstance(dev.clock, ClockStats) else None,
+            finite_camera=dev.camera if isinstance(dev.camera, FiniteCamera) else None,
         )
 
 

@@ -138,6 +138,7 @@ class ClosedLoop:
             truth=devices.truth,
             frame_truth=devices.frame_truth,
             stop_at_end=commands is None,
+            finite_camera=self.caps.finite_camera,
         )
         self.operator = None
         if commands is not None:  # a console run only: a plain run never loads the operator

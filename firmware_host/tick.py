@@ -24,6 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from firmware_host.devices import FiniteCamera
 from firmware_host.safety import Safety, State
 from firmware_host.ticklog import IDX, PHASE_NAMES, STATE_NAMES, TickLog
 from firmware_host.watchdog import Watchdog
@@ -82,6 +83,7 @@ class Tick:
         truth: Callable[[], object] | None = None,
         frame_truth: Callable[[int], tuple[float, float]] | None = None,
         stop_at_end: bool = True,
+        finite_camera: FiniteCamera | None = None,
     ) -> None:
         self.clock = clock
         self.camera = camera
@@ -101,6 +103,8 @@ class Tick:
         # Without an operator the run ends STOPPED at the end of the path; with one, the field
         # goes to zero there and the loop waits for the operator's next path.
         self.stop_at_end = stop_at_end
+        # a replayed video: its normal end stops the run (STOPPED), console or not
+        self._finite = finite_camera
         self.mode = PATH
         self.manual: FieldCommand | None = None  # the operator's field in manual mode
         self.targeted = True  # a swimmer is being tracked (False: acquisition failed)
@@ -272,6 +276,16 @@ class Tick:
             self.safety.trip(fault)
         elif self.done and self.stop_at_end and self.stop_reason is None:
             self.stop_reason = "path completed"  # zero the coils in this very tick
+            self.safety.stop(self.stop_reason)
+        elif (
+            self._finite is not None
+            and self._finite.finished
+            and self.stop_reason is None
+            and self.safety.state in (State.RUNNING, State.ARMED)
+        ):
+            # The last frame of a replay was read (in this tick): a normal end, not a camera
+            # timeout later. A cut-short file raised in its read, so it tripped SAFE above.
+            self.stop_reason = f"replay ended after {self._finite.frames_delivered} frames"
             self.safety.stop(self.stop_reason)
         if not wrote or self.safety.state is not State.RUNNING:
             zero_command(rec)

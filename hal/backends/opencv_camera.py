@@ -185,6 +185,11 @@ class OpenCVCamera:
         self._stop = threading.Event()
         self._error: str | None = None
 
+    @property
+    def frames_delivered(self) -> int:
+        """Frames read() returned so far (a replay's end says how many)."""
+        return self.stats.delivered
+
     # ---- hal.Camera -------------------------------------------------------------------------
     def open(self) -> None:
         """Open the device (and start the grabber thread) or the file. Not RT-safe."""

@@ -465,6 +465,21 @@ def test_a_complete_replay_ends_quietly(tmp_path):
     cam.close()
 
 
+def test_a_replay_is_a_finite_camera_that_counts_its_frames(tmp_path):
+    from firmware_host.devices import FiniteCamera  # the capability the loop resolves
+
+    clip = _clip(tmp_path / "clip.avi", n=4)
+    cam = OpenCVCamera(OpenCVCameraParams(source=str(clip), replay="fast"), VirtualClock())
+    assert isinstance(cam, FiniteCamera)
+    cam.open()
+    seen = []
+    while not cam.finished:
+        assert cam.read() is not None
+        seen.append(cam.frames_delivered)
+    assert seen == [1, 2, 3, 4]  # finished with the last frame's read, not one read later
+    cam.close()
+
+
 def test_a_replay_whose_size_differs_from_the_config_is_refused_before_and_at_open(tmp_path):
     from hal.backends.opencv_camera import probe_video
 
