@@ -57,6 +57,7 @@ class LoopResult:
     budgets_ms: dict[str, float] = field(default_factory=dict)
     over_budget: dict[str, int] = field(default_factory=dict)  # ticks over each stage budget
     realtime: dict[str, object] = field(default_factory=dict)
+    after_run: str = ""  # what a signal after the loop cut short (set by session.execute)
 
 
 class _Signals:

@@ -11,6 +11,7 @@ from firmware_host.bench_config import BenchConfig
 from firmware_host.commands import CommandSource, RecordSink
 from firmware_host.config import ConfigError
 from firmware_host.exit_codes import ExitCode
+from firmware_host.held_signals import HeldSignals, Interrupted
 from firmware_host.loop import ClosedLoop, Devices, LoopResult
 from firmware_host.runlog import LogWriteError, RunDirError, RunLog, make_run_dir
 from hal import CoilCalibration
@@ -152,6 +153,38 @@ def execute(
     loop = make_loop(cfg, devices, follower, log)
     acc = summary.RunAccumulator(path)  # fed by the tick log as it writes: bounded memory
     log.add_reader(acc)
+    # A signal after the loop gave its handlers back: held until the summary is written,
+    # then it ends the run at once with the operator-stop code (firmware_host.held_signals).
+    held = HeldSignals()
+    with held:
+        try:
+            s, result = _run_and_summarise(cfg, loop, log, acc, path, follower, start, run_dir)
+        except LogLostError as e:
+            e.signal = e.signal or held.signal
+            raise
+        if held.signal is None:
+            try:
+                held.release()
+                plots.write_all(result, path, run_dir, 1e9 / result.period_ns)
+                held.hold()
+            except Interrupted:
+                result.after_run = "while drawing the plots: summary kept, the rest not drawn"
+            except (LogWriteError, OSError) as e:
+                held.hold()
+                raise LogLostError(
+                    f"plots not written in {run_dir}: {_why(e)}",
+                    result.state.value, result.reason, result.signal, s, run_dir,
+                ) from None  # fmt: skip
+        else:
+            result.after_run = "after the run: summary kept, plots not drawn"
+    if held.signal is not None:
+        result.signal = result.signal or held.signal
+        _append_event(run_dir, f"signal {held.signal} {result.after_run}")
+    return s, run_dir, result
+
+
+def _run_and_summarise(cfg, loop, log, acc, path, follower, start, run_dir):
+    """loop.run, then the summary written; the log closed on every path."""
     s = None
     try:
         try:
@@ -191,14 +224,16 @@ def execute(
             log.close()
         except OSError:
             pass
+    return s, result
+
+
+def _append_event(run_dir: Path, line: str) -> None:
+    """One line at the end of events.log after the run log is closed (as plots do)."""
     try:
-        plots.write_all(result, path, run_dir, 1e9 / result.period_ns)
-    except (LogWriteError, OSError) as e:
-        raise LogLostError(
-            f"plots not written in {run_dir}: {_why(e)}",
-            result.state.value, result.reason, result.signal, s, run_dir,
-        ) from None  # fmt: skip
-    return s, run_dir, result
+        with open(run_dir / "events.log", "a") as f:
+            f.write(line + "\n")
+    except OSError:
+        pass
 
 
 def check_replay(cfg: BenchConfig) -> None:
@@ -267,6 +302,8 @@ def run_from_args(args) -> int:
     print(f"run folder: {run_dir}")
     code = exit_codes.for_run(result.state.value, reason=result.reason, signal=result.signal)
     detail = result.reason or _stop_why(run_dir) or result.state.value
+    if result.after_run:  # a signal after the loop (the coils were zeroed by then)
+        detail = f"signal {result.signal} {result.after_run} (run {detail})"
     line = exit_codes.final_line(code, detail)
     print(line, file=sys.stderr if code is ExitCode.NOT_ZERO else sys.stdout)
     return int(code)
