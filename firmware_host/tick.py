@@ -190,6 +190,8 @@ class Tick:
         rec[_I["meas_heading_deg"]] = _NAN if h is None else h * _DEG
         rec[_I["track_score"]] = r.score
         rec[_I["lost"]] = 1.0 if r.lost else 0.0
+        # the tracker's box (x, y, w, h) px, for the console's live view (NaN: no box)
+        rec[_I["box_u_px"]], rec[_I["box_v_px"]], rec[_I["box_w_px"]], rec[_I["box_h_px"]] = r.bbox
         return None, meas
 
     def _estimate(self, deadline_ns: int, meas: Measurement | None, rec: np.ndarray):

@@ -30,6 +30,7 @@ TICK_UNITS: dict[str, str] = {
     "sense_x_amp": "A", "sense_y_amp": "A", "sense_z_amp": "A",
     "true_x_mm": "mm", "true_y_mm": "mm", "true_heading_deg": "deg",
     "frame_true_x_mm": "mm", "frame_true_y_mm": "mm",
+    "box_u_px": "px", "box_v_px": "px", "box_w_px": "px", "box_h_px": "px",
 }  # fmt: skip
 TICK_COLUMNS: tuple[str, ...] = tuple(TICK_UNITS)
 

@@ -213,3 +213,39 @@ def test_sigint_during_start_up_ends_safe_before_anything_is_driven(tmp_path):
     assert "arm" not in made["coils"].calls and made["coils"].closed and made["cam"].closed
     assert result.ticks.n == 0
     assert (rig.run_dir / "ticks.csv").read_text().count("\n") == 1  # the header only
+
+
+# ---- the tracker's box in the record (the console's live view) -------------------------------
+
+BOX = ("box_u_px", "box_v_px", "box_w_px", "box_h_px")
+
+
+def test_the_record_carries_the_trackers_box_and_nan_when_there_is_none():
+    tick, clock, _, _, _ = _tick()
+    rec = tick.step(clock.now_ns())
+    assert tuple(rec[IDX[c]] for c in BOX) == _Tracker.result.bbox == (665, 470, 70, 20)
+    clock.work(10 * MS)
+    tick.camera.read = lambda: None  # no new frame this tick: no box
+    rec = tick.step(clock.now_ns())
+    assert all(math.isnan(rec[IDX[c]]) for c in BOX)
+    tick.targeted = False  # acquisition failed: a frame, but nothing tracked
+    tick.camera = _Camera(clock)
+    clock.work(10 * MS)
+    rec = tick.step(clock.now_ns())
+    assert not math.isnan(rec[IDX["frame_seq"]]) and all(math.isnan(rec[IDX[c]]) for c in BOX)
+
+
+def test_ticks_csv_ends_with_the_box_columns_around_the_tracked_swimmer(tmp_path):
+    rig = make_rig(tmp_path, ["run.duration_s=0.3"])
+    run(rig)
+    rows = csv_rows(rig.run_dir)
+    header = list(rows[0])
+    assert header[-4:] == list(BOX)
+    tracked = [r for r in rows if r["meas_x_mm"] not in ("", "nan")]
+    assert len(tracked) > 10
+    cam = rig.loop.cam_map
+    for r in tracked:
+        u, v, w, h = (float(r[c]) for c in BOX)
+        assert w > 0 and h > 0 and u == int(u) and v == int(v)
+        x_px, y_px = cam.to_px(float(r["meas_x_mm"]), float(r["meas_y_mm"]))
+        assert u <= x_px <= u + w and v <= y_px <= v + h  # the box holds the measured body
