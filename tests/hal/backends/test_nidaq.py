@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from hal import SinusoidSet
 from hal.backends.nidaq import NiDaqCoilDriver, NiDaqParams, NiDaqUnavailable, NiDaqUnderflow
 from hal.current_limits import CurrentLimitError, CurrentLimits
-from tests.hal.backends.fake_daqmx import (
+from sim_hal.fake_daqmx import (
     FAKE_API,
     GEN_STOPPED_TO_PREVENT_REGEN,
     FakeDaqError,

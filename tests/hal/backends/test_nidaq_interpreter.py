@@ -11,7 +11,7 @@ import pytest
 from hal import SinusoidSet
 from hal.backends.nidaq import NiDaqCoilDriver, NiDaqParams
 from hal.current_limits import CurrentLimits
-from tests.hal.backends.fake_daqmx import VirtualClock
+from sim_hal.fake_daqmx import VirtualClock
 from tests.hal.backends.mock_interpreter import mocked_daqmx
 
 PERIOD_NS = 10_000_000  # 100 Hz

@@ -11,7 +11,7 @@ import pytest
 
 from hal import SinusoidSet
 from hal.protocols import DeadMan, Diagnostics, ZeroReport
-from tests.hal.backends.fake_daqmx import BUF_SIZE_ON_DEMAND, FakeDaqError
+from sim_hal.fake_daqmx import BUF_SIZE_ON_DEMAND, FakeDaqError
 from tests.hal.backends.test_nidaq import FS, GAIN, PERIOD_NS, make, run_ticks
 
 S = SinusoidSet(11.0, (2.0, 1.0, 3.0), (0.0, 1.0, 2.0))

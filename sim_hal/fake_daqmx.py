@@ -10,6 +10,10 @@ The backend's stream writer and reader are nidaqmx's own (AnalogMultiChannelWrit
 they call `task._interpreter.write_analog_f64` / `read_analog_f64` on the task's handle, so
 the fake tasks carry a small interpreter that routes those two calls to the device model.
 An on-demand write with the streaming buffer size still set fails as DAQmx does (-200217).
+
+Here in sim_hal (moved from the tests) so that tools.fault_campaign can drive the real
+NiDaqCoilDriver on it. sim_hal never imports a driver package: nidaqmx's enum members (the
+backend passes its own) are compared by name, and the model's own settings are those names.
 """
 
 from __future__ import annotations
@@ -18,12 +22,16 @@ import math
 from types import SimpleNamespace
 
 import numpy as np
-from nidaqmx.constants import AcquisitionType, RegenerationMode, SampleTimingType
 
 GEN_STOPPED_TO_PREVENT_REGEN = -200290
 NOT_ENOUGH_SPACE = -200292
 BUF_SIZE_ON_DEMAND = -200217
 PROPERTY_NOT_SUPPORTED = -200452
+
+
+def _is(value, name: str) -> bool:
+    """A nidaqmx enum member (or this model's own setting, its name) is the member `name`."""
+    return getattr(value, "name", value) == name
 
 
 class FakeDaqError(Exception):
@@ -81,15 +89,15 @@ class _Channels:
 
 class _Timing:
     def __init__(self, coerce=None) -> None:
-        self.samp_timing_type = SampleTimingType.ON_DEMAND
+        self.samp_timing_type = "ON_DEMAND"  # DAQmx's default: no sample clock
         self.rate = 0.0
         self.samps_per_chan = 0
         self._coerce = coerce  # rate asked -> rate the timebase makes
 
-    def cfg_samp_clk_timing(self, rate, sample_mode=AcquisitionType.FINITE, samps_per_chan=1000):
-        if sample_mode is not AcquisitionType.CONTINUOUS:
+    def cfg_samp_clk_timing(self, rate, sample_mode="FINITE", samps_per_chan=1000):
+        if not _is(sample_mode, "CONTINUOUS"):
             raise FakeDaqError(-1, "the fake only models continuous generation")
-        self.samp_timing_type = SampleTimingType.SAMPLE_CLOCK
+        self.samp_timing_type = "SAMPLE_CLOCK"
         self.rate = float(self._coerce(rate) if self._coerce else rate)
         self.samps_per_chan = int(samps_per_chan)
 
@@ -160,7 +168,7 @@ class FakeAoTask:
         task = self
 
         class _OutStream:
-            regen_mode = RegenerationMode.ALLOW_REGENERATION
+            regen_mode = "ALLOW_REGENERATION"
             _task = task
             _buf_size = 0  # 0: not set (DAQmx chooses)
 
@@ -226,7 +234,7 @@ class FakeAoTask:
         if self.fail_next_write is not None:
             e, self.fail_next_write = self.fail_next_write, None
             raise e
-        if self.timing.samp_timing_type is SampleTimingType.ON_DEMAND:
+        if _is(self.timing.samp_timing_type, "ON_DEMAND"):
             if self.out_stream.output_buf_size:
                 raise FakeDaqError(BUF_SIZE_ON_DEMAND, "buffer size set for on-demand timing")
             if self.fail_static_write is not None:
@@ -254,9 +262,9 @@ class FakeAoTask:
         return v.shape[1]
 
     def start(self):
-        if self.timing.samp_timing_type is not SampleTimingType.SAMPLE_CLOCK:
+        if not _is(self.timing.samp_timing_type, "SAMPLE_CLOCK"):
             raise FakeDaqError(-1, "start without a sample clock")
-        if self.out_stream.regen_mode is not RegenerationMode.DONT_ALLOW_REGENERATION:
+        if not _is(self.out_stream.regen_mode, "DONT_ALLOW_REGENERATION"):
             raise FakeDaqError(-1, "the backend must disallow regeneration")
         self.running = True
         self.starts += 1
