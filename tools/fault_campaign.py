@@ -14,8 +14,10 @@ Rows (each fault in its own run under DIR):
                      30 ms apart (not in --quick)
     SIGKILL + emu    a subprocess driving the emulator's amplifier is SIGKILLed; the emulator
                      (in this process) reports when its output went off (not in --quick)
-    corrupt replay,  listed as "not run" with what they need until those pieces exist
-    NI underflow
+    corrupt replay   1 s recorded from the simulated camera, cut to 60 %, replayed (not in
+                     --quick)
+    NI underflow,    NiDaqCoilDriver on the fake DAQmx task model through Safety
+    NI zero failed   (tools.campaign_ni)
 
 Columns: fault, state reached, ticks to zero (from the fault's tick to the first tick not
 RUNNING), zero confirmed (every zero the driver was asked for confirmed), rows lost (ticks
@@ -535,12 +537,6 @@ def corrupt_replay(config: str, out: Path) -> Row:
 # ---- the campaign -------------------------------------------------------------------------
 
 
-NOT_RUN = {
-    "NI underflow + failed static zero": "not run: needs NiDaqCoilDriver.safe() -> ZeroReport "
-    "and the underflow / -200217 cases in tests/hal/backends/fake_daqmx.py (backends branch)",
-}
-
-
 def run(config: str, out: str | Path, *, quick: bool = False) -> list[Row]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -556,7 +552,9 @@ def run(config: str, out: str | Path, *, quick: bool = False) -> list[Row]:
         rows.append(corrupt_replay(config, out))
         rows.append(double_sigint(config, out))
         rows.append(sigkill_emulator())
-    rows += [Row(k, note=v) for k, v in NOT_RUN.items()]
+    from tools.campaign_ni import KINDS, ni_fault  # the NI driver on the fake task model
+
+    rows += [ni_fault(k) for k in KINDS]
     write_table(rows, out)
     return rows
 

@@ -22,7 +22,24 @@ def test_quick_campaign_has_no_traceback_and_no_silent_unconfirmed_zero(tmp_path
     assert by["SIGTERM"].exit_code == str(int(ExitCode.OPERATOR_STOP))
     assert by["unwritable out"].exit_code == str(int(ExitCode.BAD_INPUT))
     assert by["disk full"].exit_code in (str(int(ExitCode.FAULT)), str(int(ExitCode.NOT_ZERO)))
+    assert by["NI underflow"].state == "SAFE" and by["NI failed static zero"].state == "NOT_ZERO"
     # both tables written, the CSV with one row per fault
     with open(tmp_path / "campaign.csv", newline="") as f:
         assert [r["fault"] for r in csv.DictReader(f)] == [r.fault for r in rows]
     assert "| fault | state |" in (tmp_path / "campaign.md").read_text()
+
+
+def test_ni_rows_underflow_is_safe_and_confirmed_a_failed_static_zero_is_not_zero():
+    from tools.campaign_ni import ni_fault
+
+    r = ni_fault("NI underflow")
+    assert (r.state, r.zero_confirmed, r.exit_code) == ("SAFE", "yes", str(int(ExitCode.FAULT)))
+    assert r.ticks_to_zero == "0" and r.output_off_s == "0.000 (static 0 V)"
+    assert "NiDaqUnderflow" in r.note and "DAQmx wrote the static 0 V" in r.note
+    r = ni_fault("NI failed static zero")
+    assert (r.state, r.zero_confirmed) == ("NOT_ZERO", "NO")
+    assert r.exit_code == str(int(ExitCode.NOT_ZERO)) and not r.silent_unconfirmed
+    # the chassis watchdog (100 ms, petted every 25 ms) sets the AO to 0 V by itself
+    assert r.output_off_s.endswith("(chassis watchdog)")
+    assert 0.0 < float(r.output_off_s.split()[0]) <= 0.100
+    assert "static 0 V write failed" in r.note
