@@ -335,7 +335,7 @@ def disk_full(config: str, out: Path) -> Row:
     argv = ["run", "--config", config, "--path", "N", "--duration", "30", "--out", str(where)]
     if real:
         try:
-            code, _, err = _cli(argv)
+            code, out, err = _cli(argv)
         finally:
             subprocess.run(["umount", str(where)], capture_output=True, check=False)
     else:
@@ -349,11 +349,18 @@ def disk_full(config: str, out: Path) -> Row:
             return real_write(self, filename, names, rows)
 
         with _patched(runlog.RunLog, "write_rows", full):
-            code, _, err = _cli(argv)
+            code, out, err = _cli(argv)
     row.exit_code = str(code)
     row.traceback = "yes" if "Traceback" in err else "no"
-    last = err.strip().splitlines()[-1] if err.strip() else ""
-    row.state = last.rsplit("(state ", 1)[1].rstrip(")") if "(state " in last else "?"
+    # the final line: on stderr when the log was lost, else on stdout after the summary line
+    # (whose last words are "state <STATE>": the tick log keeps whole rows and the summary)
+    lines = (err.strip() or out.strip()).splitlines()
+    last = lines[-1] if lines else ""
+    if "(state " in last:
+        row.state = last.rsplit("(state ", 1)[1].rstrip(")")
+    else:
+        states = [ln.rsplit(", state ", 1)[1] for ln in out.splitlines() if ", state " in ln]
+        row.state = states[-1] if states else "?"
     row.zero_confirmed = "NO" if "NOT CONFIRMED" in err or row.state == "NOT_ZERO" else "yes"
     row.note += f"; {last[:70]}"
     return row

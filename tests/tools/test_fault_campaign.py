@@ -22,6 +22,7 @@ def test_quick_campaign_has_no_traceback_and_no_silent_unconfirmed_zero(tmp_path
     assert by["SIGTERM"].exit_code == str(int(ExitCode.OPERATOR_STOP))
     assert by["unwritable out"].exit_code == str(int(ExitCode.BAD_INPUT))
     assert by["disk full"].exit_code in (str(int(ExitCode.FAULT)), str(int(ExitCode.NOT_ZERO)))
+    assert by["disk full"].state in ("SAFE", "NOT_ZERO")  # read from the final line
     assert by["NI underflow"].state == "SAFE" and by["NI failed static zero"].state == "NOT_ZERO"
     # both tables written, the CSV with one row per fault
     with open(tmp_path / "campaign.csv", newline="") as f:
