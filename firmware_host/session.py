@@ -129,9 +129,14 @@ def _make_run_dir(out_root: str | Path, name: str) -> Path:
 
 
 def execute(
-    cfg: BenchConfig, path_name: str, out_root: str | Path
+    cfg: BenchConfig, path_name: str, out_root: str | Path, *, console=None
 ) -> tuple[dict, Path, LoopResult]:
     """Run the loop once; returns (summary, run folder, result).
+
+    `console`, when given, is called as console(cfg, devices, run_dir, path) once the run
+    folder exists and before the loop starts; it returns a started link with `.commands`
+    (a CommandSource), `.sink` (a RecordSink) and `.close()`, closed after the loop has
+    zeroed the coils (firmware_host.console.app). The run is otherwise the same as `run`.
 
     Raises ConfigError (nothing started) for bad input, LogLostError when the coils were
     zeroed but the log could not be written."""
@@ -139,7 +144,8 @@ def execute(
     check_replay(cfg)
     start = path.start_pose()
     devices = build_devices(cfg, start)
-    run_dir = _make_run_dir(out_root, f"{cfg.run.name}-{path.name}")
+    what = "console" if console is not None else path.name
+    run_dir = _make_run_dir(out_root, f"{cfg.run.name}-{what}")
     try:
         log = RunLog(run_dir, devices.clock.now_ns)
         log.write_config(config.dump_toml(cfg))
@@ -150,7 +156,12 @@ def execute(
     except (LogWriteError, OSError) as e:  # nothing opened yet: the folder is not writable
         raise RunFolderError(f"cannot write in the run folder {run_dir}: {_why(e)}") from None
     follower = PathFollower(cfg.servo, path, SpeedModel.from_params(cfg.servo.model))
-    loop = make_loop(cfg, devices, follower, log)
+    link = console(cfg, devices, run_dir, path) if console is not None else None
+    loop = make_loop(
+        cfg, devices, follower, log,
+        commands=link.commands if link is not None else None,
+        sink=link.sink if link is not None else None,
+    )  # fmt: skip
     acc = summary.RunAccumulator(path)  # fed by the tick log as it writes: bounded memory
     log.add_reader(acc)
     # A signal after the loop gave its handlers back: held until the summary is written,
@@ -162,6 +173,9 @@ def execute(
         except LogLostError as e:
             e.signal = e.signal or held.signal
             raise
+        finally:
+            if link is not None:  # after the loop: the coils are at zero by now
+                link.close()
         if held.signal is None:
             try:
                 held.release()
@@ -287,8 +301,14 @@ def run_from_args(args) -> int:
         name=args.name,
     )
     get_path(args.path, cfg)  # refuse a bad path before anything starts
+    return execute_and_report(cfg, args.path, args.out)
+
+
+def execute_and_report(cfg: BenchConfig, path_name: str, out_root, *, console=None) -> int:
+    """execute(), then the summary line, the run folder and the final line in words;
+    returns the exit code (firmware_host.exit_codes). `run` and `console` both end here."""
     try:
-        s, run_dir, result = execute(cfg, args.path, args.out)
+        s, run_dir, result = execute(cfg, path_name, out_root, console=console)
     except LogLostError as e:
         if e.summary is not None:  # what could not be written is printed
             print(summary.one_line(e.summary))

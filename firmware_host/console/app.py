@@ -153,11 +153,10 @@ def path_px(path, camera_map) -> list:
 
 
 def run_from_args(args) -> int:
-    """The console run: the loop in this process, the server in its own. Exit code as `run`."""
-    from firmware_host import config, plots, summary
-    from firmware_host.runlog import RunLog, make_run_dir
-    from firmware_host.session import build_devices, get_path, make_loop, resolve_config
-    from servo import PathFollower, SpeedModel
+    """The console run: the loop in this process, the server in its own; the same run, run
+    folder, summary and exit code as `firmware_host run` (session.execute_and_report)."""
+    from firmware_host.config import ConfigError
+    from firmware_host.session import execute_and_report, get_path, resolve_config
 
     cfg = resolve_config(
         args.config,
@@ -166,59 +165,29 @@ def run_from_args(args) -> int:
         realtime=True,  # the operator watches: the simulated bench keeps wall-clock time
         name=args.name,
     )
-    path = get_path(args.path, cfg)  # a bad path is refused before anything starts
-    start = path.start_pose()
-    devices = build_devices(cfg, start)
-    run_dir = make_run_dir(args.out, f"{cfg.run.name}-console")
-    log = RunLog(run_dir, devices.clock.now_ns)
-    log.write_config(config.dump_toml(cfg))
-    log.event(
-        f"run {run_dir.name}: console, path {path.name}, backend {cfg.run.backend}, "
-        f"seed {cfg.sim.seed}, rate {cfg.run.rate_hz} Hz"
-    )
-    follower = PathFollower(cfg.servo, path, SpeedModel.from_params(cfg.servo.model))
-    link = ConsoleLink(
-        Limits.from_config(cfg, image_shape(cfg)[:2]),
-        image_shape(cfg),
-        frame_every=1,  # the loop offers a frame about console_frame_hz times a second
-        out_dir=args.out,
-        run_dir=run_dir,
-        host=args.host,
-        port=args.port,
-        clock_origin_ns=getattr(devices.clock, "_origin_ns", 0),
-        path_name=path.name,
-        path_points_px=path_px(path, cfg.camera_map),
-    )
-    result = None
-    try:
+    get_path(args.path, cfg)  # a bad path is refused before anything starts
+
+    def attach(cfg, devices, run_dir, path) -> ConsoleLink:
+        link = ConsoleLink(
+            Limits.from_config(cfg, image_shape(cfg)[:2]),
+            image_shape(cfg),
+            frame_every=1,  # the loop offers a frame about console_frame_hz times a second
+            out_dir=args.out,
+            run_dir=run_dir,
+            host=args.host,
+            port=args.port,
+            clock_origin_ns=getattr(devices.clock, "_origin_ns", 0),
+            path_name=path.name,
+            path_points_px=path_px(path, cfg.camera_map),
+        )
         try:
             url = link.start()
         except RuntimeError as e:  # a port in use, an address not on this host: one line
-            from firmware_host.config import ConfigError
-
             raise ConfigError(f"console: {e} on {args.host}:{args.port} (see above)") from None
         print(f"console: {url}", flush=True)
         if link.token:
             print(f"console: token {link.token} (bound to {args.host}: keep it private)")
         print("console: Ctrl-C stops the run (coils to zero first)", flush=True)
-        loop = make_loop(cfg, devices, follower, log, commands=link.commands, sink=link.sink)
-        result = loop.run(heading_hint_rad=start[2])  # zeroes the coils on every way out
-        s = summary.compute(
-            result,
-            path,
-            seed=cfg.sim.seed,
-            rate_hz=1e9 / result.period_ns,
-            ideal_time_s=follower.ideal_time_s(),
-        )
-        log.write_summary(s)
-        log.event(f"end: {result.state.value}" + (f" ({result.reason})" if result.reason else ""))
-    finally:
-        link.close()  # after the loop: the coils are at zero by now
-        log.close()
-    plots.write_all(result, path, run_dir, 1e9 / result.period_ns)
-    print(summary.one_line(s))
-    print(f"run folder: {run_dir}")
-    if result.state.value == "SAFE":
-        print(f"ended SAFE: {result.reason}")
-        return 1
-    return 0
+        return link
+
+    return execute_and_report(cfg, args.path, args.out, console=attach)
