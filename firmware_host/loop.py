@@ -157,6 +157,7 @@ class ClosedLoop:
         self.sink = sink
         # the frame reaches the console about console_frame_hz times a second
         self._image_every = max(1, round(run_params.rate_hz / run_params.console_frame_hz))
+        self._published_seq = -1  # the last frame handed to the sink (recording: each once)
         self._signal: str | None = None
         self._slack_min_ns = round(self.tp.slack_min_ms * 1e6)
         self._realtime = False
@@ -307,14 +308,21 @@ class ClosedLoop:
             self.tick.trip(rec, fault)
 
     def _publish(self, rec: np.ndarray) -> None:
-        """The console's copy of the record (and every Nth tick, the newest frame). The sink
-        copies and never blocks. Between ticks only."""
+        """The console's copy of the record (and every Nth tick, the newest frame; while the
+        operator records, every new frame once, for the server's recorder). The sink copies
+        and never blocks. Between ticks only."""
         if self.sink is None:
             return
         image = None
         frame = self.tick.last_frame
-        if frame is not None and int(rec[IDX["tick"]]) % self._image_every == 0:
-            image = frame.image
+        if frame is not None:
+            if self.operator is not None and self.operator.recording:
+                if frame.seq != self._published_seq:  # a tick without a new frame: none
+                    image = frame.image
+            elif int(rec[IDX["tick"]]) % self._image_every == 0:
+                image = frame.image
+            if image is not None:
+                self._published_seq = frame.seq
         self.sink.publish(rec, image)
 
     def _housekeeping(self, rec: np.ndarray, sched: Scheduler, gcp: GcPolicy) -> None:

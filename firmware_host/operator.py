@@ -16,6 +16,8 @@ applied here and answered with an Ack naming that tick (firmware_host.commands).
     MANUAL_INPUT  (b_gauss, direction_rad, f_hz, dead_man_held) within [servo]; B = 0 when the
                   dead-man is released or nothing came for run.console_heartbeat_ms
     HEARTBEAT     the page is alive
+    RECORD        on: every tracked frame goes to the console (the sink), not every Nth, until
+                  off; the server writes them (console/recorder.py): the loop never encodes
 
 A command that fails validation is answered ok=False and changes nothing. Not RT-safe in
 general (a selection re-initialises the tracker, a path is written to disk), but these are
@@ -67,6 +69,7 @@ class Operator:
         self.make_servo = make_servo
         self.heading_hint_rad = 0.0  # the path's start heading: a selection's heading branch
         self.manual_on = False
+        self.recording = False  # RECORD on: the loop publishes every tracked frame
         self._last_input_ns: int | None = None  # loop time of the last input or heartbeat
         self._paths = 0
 
@@ -127,6 +130,12 @@ class Operator:
         if k is Kind.HEARTBEAT:
             self._last_input_ns = now_ns
             return True, "alive"
+        if k is Kind.RECORD:
+            if len(cmd.args) != 1:
+                return False, "RECORD needs (on,)"
+            self.recording = bool(cmd.args[0])
+            on = self.recording
+            return True, "recording: every frame to the console" if on else "recording off"
         return False, f"{k.name} is not available in this loop"
 
     def _start(self, now_ns: int) -> tuple[bool, str]:

@@ -55,6 +55,14 @@ class RunParams:
     console_frame_hz: float = param(
         20.0, "Hz", 1.0, 200.0, "operator console: frames a second handed to the console"
     )
+    console_record_max_s: float = param(
+        600.0,
+        "s",
+        1.0,
+        36000.0,
+        "operator console, Record: refused unless the disk under the run folder holds this "
+        "long a recording; the recording stops by itself when it reaches it",
+    )
 
 
 @dataclass(frozen=True)

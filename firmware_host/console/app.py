@@ -26,7 +26,7 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from firmware_host.console.ring import FrameRing, RecordRing, ShmRecordSink
+from firmware_host.console.ring import FrameRing, RecordRing, ShmRecordSink, frame_slots
 from firmware_host.console.server import ServerSpec, is_loopback
 from firmware_host.console.slot import CommandSlot, ShmCommandSource
 from firmware_host.console.validate import Limits
@@ -65,10 +65,15 @@ class ConsoleLink:
         clock_origin_ns: int = 0,
         path_name: str = "",
         path_points_px: list | None = None,
+        record_fps_hz: float = 0.0,
+        record_max_s: float = 600.0,
     ) -> None:
         self.token = None if is_loopback(host) else secrets.token_urlsafe(16)
         self.records = RecordRing.create(256)
-        self.frames = FrameRing.create(shape, n_slots=4)
+        # deep enough that the server's recorder may lag a fraction of a second at the
+        # camera's rate without losing a frame (Record writes every one)
+        fps = record_fps_hz or limits.rate_hz
+        self.frames = FrameRing.create(shape, n_slots=frame_slots(fps))
         self.slot = CommandSlot.create()
         self.sink = ShmRecordSink(self.records, self.frames, frame_every)
         self.commands = ShmCommandSource(self.slot)
@@ -85,6 +90,8 @@ class ConsoleLink:
             clock_origin_ns=clock_origin_ns,
             path_name=path_name,
             path_points_px=path_points_px,
+            record_fps_hz=fps,
+            record_max_s=record_max_s,
         )
         self.proc: subprocess.Popen | None = None
         self.url: str | None = None
@@ -146,6 +153,15 @@ class ConsoleLink:
         self.close()
 
 
+def record_fps_hz(cfg) -> float:
+    """Frames a second a recording gets: one per new camera frame, at most one per tick (the
+    simulated camera's fps, or the loop's rate: at sync = camera, the camera's own)."""
+    if cfg.run.backend == "sim":
+        fps = float(cfg.sim.camera.fps)
+        return fps if cfg.run.sync == "camera" else min(fps, cfg.run.rate_hz)
+    return float(cfg.run.rate_hz)
+
+
 def path_px(path, camera_map) -> list:
     """A servo.Path's points in image pixels (the page draws them)."""
     return [[round(u, 1), round(v, 1)] for u, v in (camera_map.to_px(x, y) for x, y in
@@ -188,6 +204,8 @@ def run_from_args(args) -> int:
         clock_origin_ns=getattr(devices.clock, "_origin_ns", 0),
         path_name=path.name,
         path_points_px=path_px(path, cfg.camera_map),
+        record_fps_hz=record_fps_hz(cfg),
+        record_max_s=cfg.run.console_record_max_s,
     )
     result = None
     try:

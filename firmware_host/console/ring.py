@@ -14,12 +14,15 @@ loads are not reordered with loads, which is what the seqlock needs. (On a weakl
 CPU the check still catches most tears, not all: the bench is x86-64.)
 
 Sizes are fixed at creation: K records of ticklog.RECORD_DTYPE (N_FIELDS float64) and F
-frames of at most the configured image's bytes. Nothing is pickled; the loop side copies
-floats and bytes into preallocated views and allocates no buffers per call.
+frames of at most the configured image's bytes. F is sized so the server can fall behind by
+a fraction of a second at the camera's rate while it records every frame (frame_slots()).
+Nothing is pickled; the loop side copies floats and bytes into preallocated views and
+allocates no buffers per call.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +40,16 @@ _F_SEQ, _F_FRAME_SEQ, _F_T_NS, _F_TICK, _F_H, _F_W, _F_C, _F_NBYTES = range(8)
 
 def _u64(buf, offset_words: int, n: int) -> memoryview:
     return buf[offset_words * 8 : (offset_words + n) * 8].cast("Q")
+
+
+FRAME_RING_DEPTH_S = 0.32  # how far (s) the recorder may fall behind before a frame is lost
+MIN_FRAME_SLOTS = 4
+
+
+def frame_slots(rate_hz: float) -> int:
+    """Frame-ring slots for recording every frame at rate_hz: FRAME_RING_DEPTH_S of frames
+    (32 at 100 Hz: 42 MB of shared memory at 1280 x 1024 Mono8), at least MIN_FRAME_SLOTS."""
+    return max(MIN_FRAME_SLOTS, math.ceil(rate_hz * FRAME_RING_DEPTH_S))
 
 
 class RecordRing:
@@ -245,17 +258,34 @@ class FrameRing:
         c = self.count
         if c <= after or c == 0:
             return None
-        n = c - 1
+        f = self._read(c - 1)
+        if f is None:
+            self.dropped += 1
+        return f
+
+    def read_since(self, next_n: int) -> tuple[list[FrameCopy], int]:
+        """A copy of every complete frame with index >= next_n still in the ring, oldest
+        first, and the index to ask for next time (the recorder reads every frame this way;
+        the live view takes latest()). A frame missing from the list (index gap) was
+        overwritten or torn before it was read: the reader fell behind. Not RT-safe."""
+        c = self.count
+        start = max(next_n, c - self.n_slots + 1)  # the oldest slot may be mid-write
+        out = []
+        for n in range(start, c):
+            f = self._read(n)
+            if f is not None:
+                out.append(f)
+        return out, c
+
+    def _read(self, n: int) -> FrameCopy | None:
         m = self._meta[n % self.n_slots]
         want = 2 * n + 2
         if m[_F_SEQ] != want:
-            self.dropped += 1
             return None
         h, w, ch, nbytes = int(m[_F_H]), int(m[_F_W]), int(m[_F_C]), int(m[_F_NBYTES])
         fseq, t_ns, tick = int(m[_F_FRAME_SEQ]), int(m[_F_T_NS]), int(m[_F_TICK])
         img = self._data[n % self.n_slots, :nbytes].copy()
         if m[_F_SEQ] != want or nbytes != h * w * ch:
-            self.dropped += 1
             return None
         shape = (h, w) if ch == 1 else (h, w, ch)
         return FrameCopy(n, fseq, t_ns, tick, img.reshape(shape))
@@ -274,7 +304,8 @@ class FrameRing:
 class ShmRecordSink:
     """commands.RecordSink over the two rings: every record, and a frame when at least
     `frame_every` ticks have passed since the last one copied (about 20 frames/s: at
-    100 Hz, frame_every = 5). publish() is RT-safe and never blocks."""
+    100 Hz, frame_every = 5; the console passes 1 and the loop chooses, every tracked frame
+    while recording). publish() is RT-safe and never blocks."""
 
     def __init__(self, records: RecordRing, frames: FrameRing, frame_every: int) -> None:
         self.records = records

@@ -35,6 +35,7 @@ from aiohttp import WSMsgType, web
 
 from firmware_host.commands import Ack, Command, Kind
 from firmware_host.console.history import list_runs, safe_run_file
+from firmware_host.console.recorder import ConsoleRecorder, disk_free_bytes
 from firmware_host.console.ring import FrameRing, RecordRing
 from firmware_host.console.slot import CommandSlot
 from firmware_host.console.validate import Invalid, Limits, check
@@ -44,6 +45,7 @@ STATIC_DIR = Path(__file__).resolve().parent / "static"
 TELEMETRY_PERIOD_S = 1 / 60  # the newest record 60 times a second: >= 50 Hz with margin
 FRAME_POLL_S = 0.005
 PUMP_PERIOD_S = 0.002  # queued commands and acks; a command for a free slot goes at once
+RECORD_PERIOD_S = 0.01  # frames to the recorder: 1 frame at 100 fps, the ring holds ~32
 NICE = -5  # the server process's nice value, where the OS allows it
 EVENTS_PERIOD_S = 0.2
 JPEG_QUALITY = 80
@@ -73,6 +75,8 @@ class ServerSpec:
     clock_origin_ns: int = 0  # the loop clock's zero on time.perf_counter_ns
     path_name: str = ""
     path_points_px: list | None = None
+    record_fps_hz: float = 0.0  # frames a second while recording (0: limits' rate_hz)
+    record_max_s: float = 600.0  # run.console_record_max_s
 
 
 def is_loopback(host: str) -> bool:
@@ -94,7 +98,7 @@ class ConsoleServer:
     """The server's state and routes. `app()` is the aiohttp application."""
 
     def __init__(self, spec: ServerSpec, records: RecordRing, frames: FrameRing,
-                 slot: CommandSlot) -> None:  # fmt: skip
+                 slot: CommandSlot, free_bytes=disk_free_bytes) -> None:  # fmt: skip
         self.spec = spec
         self.limits = Limits.from_json(spec.limits)
         self.cam = self.limits.calibration()
@@ -109,7 +113,16 @@ class ConsoleServer:
         self._tick_t_ns: deque[float] = deque(maxlen=200)
         self.deadline_misses = 0
         self.reason: str | None = None
-        self.recording = False
+        self.recording = False  # the loop acked RECORD on, and not yet off
+        self._auto_off = False  # RECORD off sent by the server itself at record_max_s
+        self.recorder = ConsoleRecorder(
+            frames,
+            Path(spec.run_dir or spec.out_dir),
+            spec.record_fps_hz or self.limits.rate_hz,
+            spec.record_max_s,
+            self.limits.image_w_px * self.limits.image_h_px,
+            free_bytes,
+        )
         self.path_msg = {"type": "path", "name": spec.path_name,
                          "points_px": spec.path_points_px or []}  # fmt: skip
         self.events: deque[str] = deque(maxlen=50)
@@ -176,7 +189,7 @@ class ConsoleServer:
             "clients": len(self.clients), "pending": len(self.pending),
             "records_dropped": self.records.dropped, "frames_dropped": self.frames.dropped,
             "acks_dropped": self.slot.acks_dropped, "t_s": time.monotonic(),
-            "nice": os.getpriority(os.PRIO_PROCESS, 0),
+            "nice": os.getpriority(os.PRIO_PROCESS, 0), **self.recorder.stats(),
         })  # fmt: skip
 
     async def api_runs(self, request: web.Request) -> web.Response:
@@ -257,7 +270,20 @@ class ConsoleServer:
         except Invalid as e:
             await self.answer(client, cseq, False, str(e))
             return
+        if cmd.kind is Kind.RECORD:
+            refused = self.before_record(bool(cmd.args[0]))
+            if refused is not None:
+                await self.answer(client, cseq, False, refused)
+                return
         await self.enqueue(client, cseq, cmd)
+
+    def before_record(self, on: bool) -> str | None:
+        """RECORD on: the size check and the files open before the loop is asked (None),
+        or why not. RECORD off without a recording: refused."""
+        if not on:
+            return None if self.recorder.active else "not recording"
+        ok, message = self.recorder.prepare()
+        return None if ok else message
 
     async def enqueue(self, client: Client, cseq, cmd: Command) -> None:
         if cmd.kind is Kind.ESTOP:
@@ -281,7 +307,9 @@ class ConsoleServer:
         if self.pending and self.slot.post(self.pending[0]):  # now, not at the next pump
             self.pending.popleft()
 
-    async def answer(self, client: Client, cseq, ok: bool, message: str, tick: int = -1):
+    async def answer(self, client: Client | None, cseq, ok: bool, message: str, tick: int = -1):
+        if client is None:  # the server's own command (RECORD off at record_max_s)
+            return
         await _send(client, {"type": "ack", "seq": cseq, "ok": ok, "message": message,
                              "tick": tick})  # fmt: skip
 
@@ -292,12 +320,15 @@ class ConsoleServer:
             asyncio.create_task(_every(TELEMETRY_PERIOD_S, self.telemetry)),
             asyncio.create_task(self.frame_task()),
             asyncio.create_task(_every(EVENTS_PERIOD_S, self.tail_events)),
+            asyncio.create_task(_every(RECORD_PERIOD_S, self.record_pump)),
         ]
 
     async def _stop_tasks(self, app: web.Application) -> None:
         for t in self._tasks:
             t.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self.recorder.active:  # the run ended while recording: what came is kept
+            self.recorder.stop()
 
     async def pump(self) -> None:
         """Commands into the slot (one per loop tick gets through), acks back to the page."""
@@ -315,11 +346,40 @@ class ConsoleServer:
         if a.ok and cmd.kind is Kind.SET_PATH:
             self.path_msg = {"type": "path", "name": cmd.name, "points_px": self._path_px(cmd)}
             await self.broadcast(self.path_msg)
-        if a.ok and cmd.kind is Kind.RECORD:
-            self.recording = bool(cmd.args[0])
+        message = a.message
+        if cmd.kind is Kind.RECORD:
+            message = self.after_record(bool(cmd.args[0]), a)
         if client in self.clients:  # t_ns: its arrival here, on loop time (for latency)
-            await _send(client, {"type": "ack", "seq": cseq, "ok": a.ok, "message": a.message,
+            await _send(client, {"type": "ack", "seq": cseq, "ok": a.ok, "message": message,
                                  "tick": a.tick, "t_ns": cmd.t_ns})  # fmt: skip
+
+    def after_record(self, on: bool, a: Ack) -> str:
+        """The loop's answer to RECORD: the recording starts at its tick, or ends before it
+        (or, refused, the prepared files go). The ack's message says which file, how big."""
+        rec = self.recorder
+        if on and a.ok:
+            rec.started(a.tick)
+            self.recording = True
+            return f"recording on: {rec.name}.avi in the run folder, {rec.estimate().text()}"
+        if on:
+            rec.abort()
+            return a.message
+        if a.ok:
+            self.recording = self._auto_off = False
+            return "recording off: " + rec.stop(a.tick)
+        return a.message
+
+    async def record_pump(self) -> None:
+        """Every frame of the recording from the ring to the recorder; at max_s, RECORD off
+        (the size check's promise to the disk)."""
+        if self.recording and self.recorder.pump() and not self._auto_off:
+            self._auto_off = True
+            self._seq += 1
+            off = Command(self._seq, Kind.RECORD, (0.0,), t_ns=time.perf_counter_ns()
+                          - self.spec.clock_origin_ns)  # fmt: skip
+            await self.broadcast({"type": "event", "text": f"record: "
+                                  f"{self.recorder.max_s:g} s reached, recording off"})  # fmt: skip
+            await self.enqueue(None, -1, off)
 
     def _path_px(self, cmd: Command) -> list:
         if cmd.points_mm is not None:

@@ -243,6 +243,7 @@ def test_uploaded_csv_path_goes_to_the_loop_in_mm_as_the_file_says(tmp_path):
 def test_estop_goes_ahead_of_queued_commands(tmp_path):
     async def go():
         async with Bench(tmp_path) as b:
+            b.server.recorder.free_bytes = lambda path: 10**15  # RECORD passes the disk check
             ws, _ = await b.ws()
             await ws.send_json({"type": "cmd", "seq": 1, "kind": "START"})
             while not b.slot.busy:  # START is in the slot; the loop has not taken it
