@@ -153,12 +153,13 @@ class ConsoleRecorder:
             if self.rec.put(Frame(f.image, f.t_ns, f.frame_seq)):  # else counted by it
                 self.first_t_ns = f.t_ns if self.first_t_ns is None else self.first_t_ns
                 self.last_t_ns = f.t_ns
-        return self.recorded_s() >= self.max_s
+        return self.recorded_ns() >= round(self.max_s * 1e9)
 
-    def recorded_s(self) -> float:
+    def recorded_ns(self) -> int:
+        """The recording's length: first to last frame, and the last frame's period."""
         if self.first_t_ns is None or self.last_t_ns is None:
-            return 0.0
-        return (self.last_t_ns - self.first_t_ns) / 1e9 + 1.0 / self.fps_hz
+            return 0
+        return self.last_t_ns - self.first_t_ns + round(1e9 / self.fps_hz)
 
     def stop(self, tick: int | None = None) -> str:
         """The loop applied RECORD off before `tick` (None: the server is closing): the

@@ -273,3 +273,66 @@ def test_console_record_max_s_out_of_range_stops_start_up_naming_the_key():
     assert cfg.run.console_record_max_s == 120.0
     with pytest.raises(ConfigError, match="console_record_max_s"):
         session.resolve_config("configs/sim.toml", ["run.console_record_max_s=0.5"])
+
+
+def _link(tmp_path, **kw) -> ConsoleLink:
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    lk = ConsoleLink(
+        Limits(image_w_px=W, image_h_px=H, rate_hz=100.0),
+        (H, W),
+        frame_every=1,
+        out_dir=tmp_path,
+        run_dir=run_dir,
+        port=0,
+        **kw,
+    )
+    lk.start()
+    return lk
+
+
+def test_recording_stops_by_itself_at_record_max_s(tmp_path):
+    link = _link(tmp_path, record_max_s=0.1)  # 10 frames at 100 frames/s
+    try:
+
+        async def go():
+            async with aiohttp.ClientSession() as s:
+                ws = await s.ws_connect(link.url + "ws", headers={"Origin": _origin(link.url)})
+                await json_of(ws, "hello")
+                await _cmd(ws, link, 1, True, 0)
+                for k in range(10):
+                    _publish(link, k, k, np.full((H, W), k, np.uint8))
+                off = await _loop_takes(link)  # the server's own RECORD off
+                assert off.kind is Kind.RECORD and off.args == (0.0,)
+                link.commands.ack(Ack(off.seq, True, "recording off", 10))
+                await _until(s, link, lambda st: not st["recording"])
+                await ws.close()
+
+        run(go())
+        rows, images = _read_back(link, "rec-1")
+        assert [int(r["seq"]) for r in rows] == list(range(10))
+        assert [int(img[0, 0]) for img in images] == list(range(10))
+    finally:
+        link.close()
+
+
+def test_the_run_ending_while_recording_closes_the_files_with_what_came(tmp_path):
+    link = _link(tmp_path)
+    try:
+
+        async def go():
+            async with aiohttp.ClientSession() as s:
+                ws = await s.ws_connect(link.url + "ws", headers={"Origin": _origin(link.url)})
+                await json_of(ws, "hello")
+                await _cmd(ws, link, 1, True, 0)
+                for k in range(5):
+                    _publish(link, k, k, np.full((H, W), 10 * k, np.uint8))
+                await _until(s, link, lambda st: st["record_written"] == 5)
+                await ws.close()
+
+        run(go())
+    finally:
+        link.close()  # the loop's end: SIGTERM to the server, which closes the recording
+    rows, images = _read_back(link, "rec-1")
+    assert [int(r["seq"]) for r in rows] == list(range(5))
+    assert [int(img[0, 0]) for img in images] == [0, 10, 20, 30, 40]
