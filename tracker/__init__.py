@@ -11,6 +11,7 @@ from tracker.mean_shift import MeanShift
 from tracker.msftm import MSFTM
 from tracker.params import MSFTMParams
 from tracker.result import TrackResult
+from tracker.target import TrackerInitError
 
 __all__ = [
     "MSFTM",
@@ -19,5 +20,6 @@ __all__ = [
     "MeanShift",
     "PoseEstimator",
     "TrackResult",
+    "TrackerInitError",
     "find_swimmer",
 ]

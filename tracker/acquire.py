@@ -3,7 +3,8 @@
 Coarse: downsample, estimate the water by a gray closing (which erases dark structures
 narrower than the body is wide, but keeps the wide dish rim and the vignetting), keep pixels
 darker than the water by a contrast fraction, and take connected blobs of about the body's
-area. Fine: measure each blob's centre, axis and extent at full resolution.
+area; a bright body is searched for the same way on the inverted frame. Fine: measure each
+blob's centre, axis and extent at full resolution.
 Not RT-safe (touches the whole frame once); the tracker calls it only when lost.
 """
 
@@ -51,9 +52,12 @@ def find_candidates(
     width_px: float,
     downsample: int,
     contrast: float,
-    dark_fraction: float,
+    contrast_fraction: float = 0.35,
+    polarity: str = "auto",
+    min_contrast_gray: float = 15.0,
 ) -> list[Candidate]:
-    """Swimmer-like dark blobs of the whole frame, best first."""
+    """Swimmer-like blobs of the whole frame, best first: dark ones, bright ones, or both
+    ("auto"; a bright body is a dark one of the inverted frame, so both are scored alike)."""
     f = max(1, int(downsample))
     hgt, wid = image.shape[:2]
     if f > 1:
@@ -61,6 +65,28 @@ def find_candidates(
     else:
         small = image
     g = to_gray(small).astype(np.float32)
+    out: list[Candidate] = []
+    kinds = ("dark", "bright") if polarity == "auto" else (polarity,)
+    for kind in kinds:
+        gk = g if kind == "dark" else np.float32(255.0) - g
+        out += _candidates(image, gk, f, length_px, width_px, contrast, kind,
+                           contrast_fraction, min_contrast_gray)  # fmt: skip
+    out.sort(key=lambda c: c.score, reverse=True)
+    return out
+
+
+def _candidates(
+    image: np.ndarray,
+    g: np.ndarray,
+    f: int,
+    length_px: float,
+    width_px: float,
+    contrast: float,
+    kind: str,
+    contrast_fraction: float,
+    min_contrast_gray: float,
+) -> list[Candidate]:
+    """Dark blobs of the (downsampled by f, inverted for bright) gray frame g."""
     # water estimate: closing with a square wider than the body erases the body only
     k = 2 * math.ceil(width_px / f) + 1
     se = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
@@ -81,7 +107,7 @@ def find_candidates(
         x, y, w, h = (int(stats[i, j]) for j in range(4))
         bbox = (x * f, y * f, w * f, h * f)
         try:
-            body = measure_body(image, bbox, dark_fraction)
+            body = measure_body(image, bbox, contrast_fraction, None, kind, min_contrast_gray)
         except ValueError:
             continue
         lr, wr = body.length_px / length_px, body.width_px / width_px
@@ -94,7 +120,6 @@ def find_candidates(
         score = peak / (1.0 + abs(math.log(lr)) + abs(math.log(wr)) + abs(math.log(ratio)))
         out.append(Candidate(body.cx, body.cy, body.heading_rad, body.length_px,
                              body.width_px, score))  # fmt: skip
-    out.sort(key=lambda c: c.score, reverse=True)
     return out
 
 
@@ -110,9 +135,11 @@ def find_swimmer(
     """(x, y, w, h) px box around the most swimmer-like blob of the frame, or None.
 
     Defaults come from params (MSFTMParams: body_length_px, body_width_px, acquire_downsample,
-    acquire_contrast, dark_fraction); a keyword overrides its field. length_px, width_px:
+    acquire_contrast, contrast_fraction, polarity, min_contrast_gray); a keyword overrides its
+    field. length_px, width_px:
     expected body size; downsample: coarse scale factor; contrast: min darkening of a blob as
-    a fraction of the local water level. Not RT-safe."""
+    a fraction of the local water level (of its headroom to white for a bright blob). Not
+    RT-safe."""
     p = params if params is not None else MSFTMParams()
     c = find_candidates(
         image,
@@ -120,6 +147,8 @@ def find_swimmer(
         width_px=p.body_width_px if width_px is None else width_px,
         downsample=p.acquire_downsample if downsample is None else downsample,
         contrast=p.acquire_contrast if contrast is None else contrast,
-        dark_fraction=p.dark_fraction,
+        contrast_fraction=p.contrast_fraction,
+        polarity=p.polarity,
+        min_contrast_gray=p.min_contrast_gray,
     )
     return c[0].bbox() if c else None

@@ -33,12 +33,15 @@ class DarkBlob:
     sd_minor: float
 
 
-def darkness(patch: np.ndarray, threshold: float) -> np.ndarray:
-    """max(threshold - I, 0) as float32: how far each pixel is below the body threshold.
+def darkness(patch: np.ndarray, threshold: float, polarity: int = 1) -> np.ndarray:
+    """max(polarity (threshold - I), 0) as float32: how far each pixel is beyond the body
+    threshold, below it for a dark body (polarity +1), above it for a bright one (-1).
 
     A graded weight (not a binary mask) keeps the partial-coverage edge pixels, which is what
     makes the centroid and the axis sub-pixel accurate. RT-safe."""
     d = np.float32(threshold) - patch.astype(np.float32)
+    if polarity < 0:
+        np.negative(d, out=d)
     np.maximum(d, 0.0, out=d)
     return d
 

@@ -147,7 +147,10 @@ class MeanShift:
 
         heading_rad (image frame) only picks the direction of the symmetric body; without it
         the heading starts in (-pi/2, pi/2]. Not RT-safe (allocates the models)."""
-        body = measure_body(image, bbox, self.params.dark_fraction, heading_rad)
+        p = self.params
+        body = measure_body(
+            image, bbox, p.contrast_fraction, heading_rad, p.polarity, p.min_contrast_gray
+        )
         self._start(image, body)
         m = self.model
         assert m is not None
@@ -251,7 +254,9 @@ class MeanShift:
             width_px=m.body.width_px,
             downsample=p.acquire_downsample,
             contrast=p.acquire_contrast,
-            dark_fraction=p.dark_fraction,
+            contrast_fraction=p.contrast_fraction,
+            polarity="dark" if m.polarity > 0 else "bright",
+            min_contrast_gray=p.min_contrast_gray,
         )[:_MAX_CANDIDATES]:
             # the direction of the symmetric body is a guess: the one nearest the last heading;
             # two passes, the first centres the window on the candidate's axis
@@ -289,7 +294,9 @@ class MeanShift:
     def _blob(
         self, patch: np.ndarray, level: float, mask: np.ndarray | None = None
     ) -> DarkBlob | None:
-        d = darkness(patch, self.params.dark_fraction * level)
+        m = self.model
+        assert m is not None
+        d = darkness(patch, m.body_threshold(level, self.params.contrast_fraction), m.polarity)
         if mask is not None:
             d *= mask
         blob = dark_moments(d, min_mass=10.0)

@@ -27,10 +27,11 @@ from tracker.template import TemplateModel, match
 _FOOTPRINT_GROW_PX = 4
 # blend of each confident frame's (mean-shift - template) offset into the seed offset
 _OFFSET_BLEND = 0.3
-# a template pixel above this fraction of T_k's water is water; an image pixel below this
-# fraction of the local water is dark (both far from the body's anti-aliased edge values)
-_WATER_FRACTION = 0.9
-_DARK_FRACTION = 0.6
+# a template pixel within this fraction of the body's contrast from T_k's water is water; an
+# image pixel beyond this fraction of it from the local water is body-like (both far from the
+# body's anti-aliased edge values)
+_WATER_FRACTION = 0.15
+_BODY_FRACTION = 0.55
 
 
 class MSFTM(MeanShift):
@@ -116,7 +117,11 @@ class MSFTM(MeanShift):
         has water: tweezers, debris or a shadow's core touching the body, which would drag the
         moments' axis. RT-safe (a few passes over the template-sized patch)."""
         t = self.template.current
-        foreign = (t > _WATER_FRACTION * border_level(t)) & (sub < _DARK_FRACTION * level)
+        m = self.model
+        assert m is not None
+        s = m.polarity
+        water_t = s * (t - m.body_threshold(border_level(t), _WATER_FRACTION)) > 0.0
+        foreign = water_t & (s * (m.body_threshold(level, _BODY_FRACTION) - sub) > 0.0)
         return self._footprint * ~foreign
 
     def _match_at(

@@ -44,10 +44,20 @@ class MSFTMParams:
     template_anchor: float = param(
         0.5, "1", 0.0, 1.0, "weight of the first template in T_k (drift guard)"
     )
-    # --- heading from second-order moments of the dark pixels ---
-    dark_fraction: float = param(
-        0.75, "1", 0.1, 0.99, "pixels darker than this fraction of the water level count as body"
+    # --- body pixels: polarity and contrast ---
+    polarity: str = param(
+        "auto", "-", doc="body darker (dark) or brighter (bright) than the water, or measured"
+        " at init from the box (auto)", choices=("auto", "dark", "bright"),
+    )  # fmt: skip
+    contrast_fraction: float = param(
+        0.35, "1", 0.05, 0.95,
+        "a pixel is body when its contrast to the local water is this fraction of the body's"
+        " contrast measured at init",
+    )  # fmt: skip
+    min_contrast_gray: float = param(
+        15.0, "gray", 1.0, 255.0, "init refuses a box whose body contrast is below this"
     )
+    # --- heading from second-order moments of the body pixels ---
     min_elongation: float = param(
         2.0, "1", 1.0, 100.0, "eigenvalue ratio below which no heading is reported"
     )

@@ -26,9 +26,24 @@ from tracker.params import MSFTMParams
 _EXTENT_FRACTION = 0.1
 
 
+class TrackerInitError(ValueError):
+    """init could not build a target from the given box or point; the message says why."""
+
+
+# polarity: +1 a body darker than the water, -1 brighter
+DARK, BRIGHT = 1, -1
+_POLARITY = {"dark": DARK, "bright": BRIGHT}
+# the body's contrast is this percentile of the box's contrast (robust to a few hot pixels)
+_PEAK_PERCENTILE = 98.0
+# a body stands out of the water by at least this many robust sigmas of its texture and noise
+_NOISE_SIGMAS = 4.0
+
+
 @dataclass(frozen=True)
 class BodyPose:
-    """Centre (px), heading (rad, image frame) and size (px) of the body in one image."""
+    """Centre (px), heading (rad, image frame) and size (px) of the body in one image, the
+    water level there, the polarity (+1 dark body, -1 bright) and the body's contrast against
+    the water (gray levels, positive, at that water level)."""
 
     cx: float
     cy: float
@@ -36,72 +51,165 @@ class BodyPose:
     length_px: float
     width_px: float
     water_level: float
+    polarity: int = DARK
+    contrast_gray: float = 120.0
+
+
+def polarity_of(name: str) -> int | None:
+    """+1 ("dark"), -1 ("bright") or None ("auto": measure it)."""
+    if name == "auto":
+        return None
+    try:
+        return _POLARITY[name]
+    except KeyError:
+        raise TrackerInitError(f"polarity {name!r} is not one of auto, dark, bright") from None
+
+
+def check_image(image: object) -> np.ndarray:
+    """The image if it is a non-empty H x W or H x W x 3 uint8 array, else TrackerInitError."""
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+        raise TrackerInitError(f"expected a uint8 numpy image, got {type(image).__name__}"
+                               f" {getattr(image, 'dtype', '')}")  # fmt: skip
+    if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)) or image.size == 0:
+        raise TrackerInitError(f"expected an H x W or H x W x 3 image, got shape {image.shape}")
+    return image
+
+
+def check_bbox(bbox: object, image: np.ndarray) -> tuple[float, float, float, float]:
+    """bbox as four finite floats with w, h >= 2 px overlapping the image, else
+    TrackerInitError."""
+    try:
+        x, y, w, h = (float(a) for a in bbox)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise TrackerInitError(f"bbox {bbox!r} is not (x, y, w, h)") from None
+    if not all(math.isfinite(a) for a in (x, y, w, h)):
+        raise TrackerInitError(f"bbox {bbox!r} is not finite")
+    if w < 2.0 or h < 2.0:
+        raise TrackerInitError(f"bbox {bbox!r} is smaller than 2 x 2 px")
+    hgt, wid = image.shape[:2]
+    if x + w <= 0 or y + h <= 0 or x >= wid or y >= hgt:
+        raise TrackerInitError(f"bbox {bbox!r} lies outside the {wid}x{hgt} image")
+    return x, y, w, h
+
+
+def _closing(g: np.ndarray, k: int) -> np.ndarray:
+    return cv2.morphologyEx(g, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
 
 
 def measure_body(
     image: np.ndarray,
     bbox: tuple[float, float, float, float],
-    dark_fraction: float,
+    contrast_fraction: float = 0.35,
     heading_hint_rad: float | None = None,
+    polarity: str = "auto",
+    min_contrast_gray: float = 15.0,
 ) -> BodyPose:
-    """Centre, axis and extent of the dark body inside bbox (x, y, w, h) px.
+    """Centre, axis and extent of the body inside bbox (x, y, w, h) px, dark or bright.
 
-    The water is estimated locally by a gray closing wider than the body is wide (it erases
-    the body but follows shadows, vignetting and the rim); pixels darker than dark_fraction
-    of that water are dark, and of their connected blobs the one covering most of bbox is
-    the body (debris beside it, a shadow's edge or the rim are other blobs). Its centre and
-    axis are the darkness-weighted moments of that blob alone.
+    The polarity is forced ("dark", "bright") or measured ("auto": the side of the water the
+    box departs most from). A bright body is measured as a dark one on the inverted ROI. The
+    water is estimated locally by a gray closing wider than the body is wide (it erases
+    the body but follows shadows, vignetting and the rim), then a quadratic surface through
+    the water pixels. The body's contrast c = 1 - I / water is measured in the box (a high
+    percentile: the body itself); pixels with c above contrast_fraction of it are body, and
+    of their connected blobs the one covering most of bbox is the body (debris beside it, a
+    shadow's edge or the rim are other blobs). Its centre and axis are the contrast-weighted
+    moments of that blob alone.
 
-    Raises ValueError when the box holds no dark blob. Not RT-safe (init and acquisition)."""
-    x, y, w, h = (float(a) for a in bbox)
+    Raises TrackerInitError (a ValueError) saying why when the box holds no body. Not
+    RT-safe (init and acquisition)."""
+    image = check_image(image)
+    x, y, w, h = check_bbox(bbox, image)
+    forced = polarity_of(polarity)
     grow = 0.25 * max(w, h) + 2.0
     x0, y0 = math.floor(x - grow), math.floor(y - grow)
     roi, ox, oy = roi_gray(image, x0, y0, math.ceil(x + w + grow), math.ceil(y + h + grow))
-    if roi.size == 0:
-        raise ValueError(f"bbox {bbox} lies outside the image")
-    g = roi.astype(np.float32)
+    if roi.size == 0 or min(roi.shape) < 3:
+        raise TrackerInitError(f"bbox {bbox} lies outside the image")
+    # pixels of the given box (not the grown ROI)
+    bx0, by0 = max(math.floor(x) - ox, 0), max(math.floor(y) - oy, 0)
+    bx1, by1 = min(math.ceil(x + w) - ox, roi.shape[1]), min(math.ceil(y + h) - oy, roi.shape[0])
     # the closing must not fit inside the body: wider than the box's short side
     k = 2 * math.ceil(0.6 * max(min(w, h), 2.0)) + 1
-    water = cv2.morphologyEx(g, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+    sign = forced
+    if sign is None:
+        # auto: how far the box departs below the water (closing) and above it (opening)
+        f32 = roi.astype(np.float32)
+        below = _closing(f32, k) - f32
+        above = f32 - cv2.morphologyEx(
+            f32, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+        )
+        box = np.s_[by0:by1, bx0:bx1]
+        dark_c = float(np.percentile(below[box], _PEAK_PERCENTILE))
+        bright_c = float(np.percentile(above[box], _PEAK_PERCENTILE))
+        sign = DARK if dark_c >= bright_c else BRIGHT
+    # a bright body on the inverted ROI is a dark one: one measurement for both
+    g = roi.astype(np.float32) if sign == DARK else (255.0 - roi).astype(np.float32)
+    water = np.maximum(_closing(g, k), 1.0)
+    c = 1.0 - g / water
+    peak = max(float(np.percentile(c[by0:by1, bx0:bx1], _PEAK_PERCENTILE)), 0.0)
     # then a quadratic surface through the water pixels: a shadow's curvature is not filled
-    water = _water_surface(g, (g < np.float32(dark_fraction) * water).astype(np.uint8), water)
-    thr = np.float32(dark_fraction) * water
-    mask = (g < thr).astype(np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    water = np.maximum(
+        _water_surface(g, (c > contrast_fraction * peak).astype(np.uint8), water), 1.0
+    )
+    c = 1.0 - g / water
+    box_c = c[by0:by1, bx0:bx1]
+    peak = float(np.percentile(box_c, _PEAK_PERCENTILE))
+    cyi = min(max(round(y + 0.5 * h) - oy, 0), g.shape[0] - 1)
+    cxi = min(max(round(x + 0.5 * w) - ox, 0), g.shape[1] - 1)
+    kind = "dark" if sign == DARK else "bright"
+    # the body must stand out of the water's own texture and noise: a robust sigma from the
+    # water side of the ROI's contrast distribution (the body lies all on the other side)
+    # (smoothed first: the body is a coherent blob, the sensor noise is not)
+    cs = cv2.GaussianBlur(c, (0, 0), 1.5)
+    med, p16 = (float(a) for a in np.percentile(cs, (50.0, 16.0)))
+    sigma = med - p16
+    peak_s = float(np.percentile(cs[by0:by1, bx0:bx1], _PEAK_PERCENTILE))
+    wc = float(water[cyi, cxi])
+    need = max(min_contrast_gray, _NOISE_SIGMAS * sigma * wc)
+    if (peak_s - med) * wc < need:
+        raise TrackerInitError(
+            f"no {kind} target inside bbox {bbox}: contrast {(peak_s - med) * wc:.1f} gray is "
+            f"below {need:.1f} (min_contrast_gray, or {_NOISE_SIGMAS:g} sigma of the water)"
+        )
+    thr = np.float32(contrast_fraction * peak)
+    mask = (c > thr).astype(np.uint8)
+    n, labels, _, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
-        raise ValueError(f"no dark target inside bbox {bbox}")
-    # pixels of each blob inside the given box (not the grown ROI)
-    bx0, by0 = max(math.floor(x) - ox, 0), max(math.floor(y) - oy, 0)
-    bx1, by1 = math.ceil(x + w) - ox, math.ceil(y + h) - oy
+        raise TrackerInitError(f"no {kind} target inside bbox {bbox}")
     inside = np.bincount(labels[by0:by1, bx0:bx1].ravel(), minlength=n)
     inside[0] = 0
     best = int(np.argmax(inside))
     if inside[best] < 10:
-        raise ValueError(f"no dark target inside bbox {bbox}")
-    # graded darkness of that blob (grown by a pixel to keep its anti-aliased edge), relative
+        raise TrackerInitError(f"no {kind} target inside bbox {bbox}: fewer than 10 px of body")
+    # graded contrast of that blob (grown by a pixel to keep its anti-aliased edge), relative
     # to the local water so that a shadow across the body does not move the centroid
     sel = cv2.dilate((labels == best).astype(np.uint8), np.ones((3, 3), np.uint8))
-    d = np.maximum(np.float32(dark_fraction) - g / np.maximum(water, 1.0), 0.0) * sel
-    blob = dark_moments(d, min_mass=10.0)
+    d = np.maximum(c - thr, 0.0) * sel
+    # at least ~20 px of full-contrast body
+    blob = dark_moments(d, min_mass=20.0 * max(peak - float(thr), 1e-3))
     if blob is None:
-        raise ValueError(f"no dark target inside bbox {bbox}")
+        raise TrackerInitError(f"no {kind} target inside bbox {bbox}: too little contrast mass")
     cx, cy = ox + blob.u, oy + blob.v
     axis = blob.axis_rad
     heading = axis if heading_hint_rad is None else resolve_heading(axis, heading_hint_rad)
-    # extents along and across the axis: darkness-weighted projections of the blob
+    # extents along and across the axis: contrast-weighted projections of the blob
     vs, us = np.nonzero(d > 0.0)
     wts = d[vs, us]
-    c, s = math.cos(heading), math.sin(heading)
+    co, si = math.cos(heading), math.sin(heading)
     du, dv = us + ox - cx, vs + oy - cy
-    length = _extent(du * c + dv * s, wts)
-    width = _extent(dv * c - du * s, wts)
+    length = _extent(du * co + dv * si, wts)
+    width = _extent(dv * co - du * si, wts)
     if length < 2.0 or width < 1.0:
-        raise ValueError(f"dark target in bbox {bbox} is too small ({length} x {width} px)")
-    cyi, cxi = (
-        min(max(round(cy) - oy, 0), g.shape[0] - 1),
-        min(max(round(cx) - ox, 0), g.shape[1] - 1),
-    )
-    return BodyPose(cx, cy, heading, length, width, float(water[cyi, cxi]))
+        raise TrackerInitError(
+            f"{kind} target in bbox {bbox} is too small ({length:g} x {width:g} px)"
+        )
+    cyi = min(max(round(cy) - oy, 0), g.shape[0] - 1)
+    cxi = min(max(round(cx) - ox, 0), g.shape[1] - 1)
+    wl = float(water[cyi, cxi])
+    # back to the image's gray scale: the inverted water level is 255 - level
+    level = wl if sign == DARK else 255.0 - wl
+    return BodyPose(cx, cy, heading, length, width, level, sign, max(peak * wl, 1.0))
 
 
 def _water_surface(g: np.ndarray, dark: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -148,6 +256,9 @@ class TargetModel:
         cxi, cyi = round(body.cx), round(body.cy)
         lv, _, _ = self._square(image, cxi, cyi, self.level_half)
         self.water_level = border_level(lv)
+        self.polarity = body.polarity
+        # the body's contrast relative to this water level: thresholds scale with the light
+        self._contrast_rel = body.contrast_gray / max(self.water_level, 1.0)
         # Q_u (eq. 8) inside the kernel, O_u of the background box outside it
         bh = math.ceil(p.background_scale * self.h)
         roi, ox, oy = self._square(image, cxi, cyi, bh)
@@ -172,6 +283,11 @@ class TargetModel:
     @staticmethod
     def _square(image: np.ndarray, cx: int, cy: int, half: int) -> tuple[np.ndarray, int, int]:
         return roi_gray(image, cx - half, cy - half, cx + half + 1, cy + half + 1)
+
+    def body_threshold(self, level: float, fraction: float) -> float:
+        """The gray level fraction of the body's contrast away from the water level (towards
+        the body's side): a pixel beyond it is body. RT-safe."""
+        return level * (1.0 - self.polarity * fraction * self._contrast_rel)
 
     def first_template(self, image: np.ndarray) -> np.ndarray:
         """T_0: the body-frame patch at the init pose, float32."""

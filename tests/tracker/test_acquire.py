@@ -9,7 +9,7 @@ from tracker.acquire import find_candidates
 P = MSFTMParams()
 KW = dict(
     length_px=P.body_length_px, width_px=P.body_width_px, downsample=P.acquire_downsample,
-    contrast=P.acquire_contrast, dark_fraction=P.dark_fraction,
+    contrast=P.acquire_contrast, contrast_fraction=P.contrast_fraction,
 )  # fmt: skip
 
 

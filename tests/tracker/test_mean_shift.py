@@ -10,7 +10,7 @@ P = MSFTMParams()
 
 def _model(scene, t: Truth):
     img = scene.render(t)
-    body = measure_body(img, find_swimmer(img), P.dark_fraction, t.heading)
+    body = measure_body(img, find_swimmer(img), P.contrast_fraction, t.heading)
     return TargetModel(img, body, P)
 
 
@@ -37,7 +37,7 @@ def test_mean_shift_iteration_cap_is_respected(scene):
     a = Truth(600.0, 480.0, 0.0, 10.0, 1.0)
     p = MSFTMParams(max_iterations=1)
     img = scene.render(a)
-    model = TargetModel(img, measure_body(img, find_swimmer(img), p.dark_fraction), p)
+    model = TargetModel(img, measure_body(img, find_swimmer(img), p.contrast_fraction), p)
     b = Truth(a.x + 10.0, a.y, 0.0, 10.0, 1.0)
     fix = mean_shift(scene.render(b), (a.x, a.y), model, p)
     assert fix.iterations == 1

@@ -16,7 +16,7 @@ BOX = (590, 480, 100, 64)  # loose box around a body at (640, 512), heading 0.3
 
 
 def _body(img, hint=0.3):
-    return measure_body(img, BOX, P.dark_fraction, hint)
+    return measure_body(img, BOX, P.contrast_fraction, hint)
 
 
 def test_debris_beside_the_body_is_not_measured_as_body(scene):
