@@ -99,7 +99,11 @@ class SimCameraParams:
     width_px: int = param(1280, "px", 64, 8192, "image width")
     height_px: int = param(1024, "px", 64, 8192, "image height")
     water_gray: float = param(170.0, "gray", 0.0, 255.0, "water brightness at gain 1")
-    body_gray: float = param(50.0, "gray", 0.0, 255.0, "magnetic block brightness")
+    # appearance: body_gray above water_gray draws a bright swimmer on dark water; close to
+    # it, a low-contrast one
+    body_gray: float = param(
+        50.0, "gray", 0.0, 255.0, "magnetic block brightness (above water_gray: a bright body)"
+    )
     joint_gray: float = param(110.0, "gray", 0.0, 255.0, "silicone joint brightness")
     texture_gray: float = param(
         6.0, "gray", 0.0, 100.0, "std of the smooth water texture (reflections, dirt)"

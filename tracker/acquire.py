@@ -25,6 +25,9 @@ _AREA_RANGE = (0.35, 2.5)
 _LENGTH_RANGE = (0.5, 1.6)
 _WIDTH_RANGE = (0.4, 2.2)
 _BBOX_PAD_PX = 4
+# the coarse threshold adapts down to this many robust sigmas of the water, never below the floor
+_NOISE_SIGMAS = 6.0
+_MIN_CONTRAST = 0.08
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,9 +94,12 @@ def _candidates(
     k = 2 * math.ceil(width_px / f) + 1
     se = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
     water = cv2.morphologyEx(g, cv2.MORPH_CLOSE, se)
-    # darkening as a fraction of the local water: (W - I) / W > contrast
+    # darkening as a fraction of the local water: (W - I) / W > contrast, or less where the
+    # frame's own water is calm enough to see a fainter body (_NOISE_SIGMAS of its spread)
     rel = (water - g) / np.maximum(water, 1.0)
-    mask = (rel > contrast).astype(np.uint8)
+    med, p16 = (float(a) for a in np.percentile(rel[::2, ::2], (50.0, 16.0)))
+    thr = min(contrast, max(med + _NOISE_SIGMAS * (med - p16), _MIN_CONTRAST))
+    mask = (rel > thr).astype(np.uint8)
     # join the two blocks across the lighter joint
     mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
     n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
@@ -118,8 +124,14 @@ def _candidates(
         # closer to the expected size and darker is better
         peak = float(rel[y : y + h, x : x + w].max())
         score = peak / (1.0 + abs(math.log(lr)) + abs(math.log(wr)) + abs(math.log(ratio)))
-        out.append(Candidate(body.cx, body.cy, body.heading_rad, body.length_px,
-                             body.width_px, score))  # fmt: skip
+        cand = Candidate(body.cx, body.cy, body.heading_rad, body.length_px,
+                         body.width_px, score)  # fmt: skip
+        try:
+            # the box handed to init must give the same body back (init measures again)
+            measure_body(image, cand.bbox(), contrast_fraction, None, kind, min_contrast_gray)
+        except ValueError:
+            continue
+        out.append(cand)
     return out
 
 

@@ -138,3 +138,15 @@ def test_features_draw_into_every_frame_after_the_swimmer():
     out = r.render(1.0, 2.0, 0.0, 0.0, 3.0)
     assert np.all(out.image[10:20, 10:20] == 0)
     assert f.calls == [(3.0, out.gain, out.bbox_px)]
+
+
+def test_a_bright_swimmer_on_dark_water_is_drawn_bright_at_the_drawn_centre():
+    # the appearance params: body and joint above the water (a bright body on dark water)
+    cam = replace(CLEAN_CAMERA, water_gray=40.0, body_gray=220.0, joint_gray=170.0)
+    r = renderer(cam)
+    out = r.render(5.0, -3.0, math.radians(40.0), 1.0, 0.0)
+    u, v = (round(a) for a in out.centre_px)
+    assert out.image[v, u] > 150  # the joint, brighter than the water
+    # the bright body is the dark one of the inverted frame, at the same drawn centre
+    cu, cv = darkest_blob_centroid(255 - out.image, 255.0 - 40.0)
+    assert math.hypot(cu - out.centre_px[0], cv - out.centre_px[1]) < 0.1
