@@ -133,16 +133,16 @@ def measure_body(
     k = 2 * math.ceil(0.6 * max(min(w, h), 2.0)) + 1
     sign = forced
     if sign is None:
-        # auto: how far the box departs below the water (closing) and above it (opening)
-        f32 = roi.astype(np.float32)
-        below = _closing(f32, k) - f32
-        above = f32 - cv2.morphologyEx(
-            f32, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+        # auto: does the box reach further below the water (the ring of the ROI around the
+        # box, mostly water) or above it; a shadow or a gradient across the ROI moves both
+        ring = np.ones(roi.shape, bool)
+        ring[by0:by1, bx0:bx1] = False
+        box = roi[by0:by1, bx0:bx1]
+        level = float(np.median(roi[ring])) if ring.any() else float(np.median(box))
+        lo, hi = (
+            float(a) for a in np.percentile(box, (100.0 - _PEAK_PERCENTILE, _PEAK_PERCENTILE))
         )
-        box = np.s_[by0:by1, bx0:bx1]
-        dark_c = float(np.percentile(below[box], _PEAK_PERCENTILE))
-        bright_c = float(np.percentile(above[box], _PEAK_PERCENTILE))
-        sign = DARK if dark_c >= bright_c else BRIGHT
+        sign = DARK if level - lo >= hi - level else BRIGHT
     # a bright body on the inverted ROI is a dark one: one measurement for both
     g = roi.astype(np.float32) if sign == DARK else (255.0 - roi).astype(np.float32)
     water = np.maximum(_closing(g, k), 1.0)
