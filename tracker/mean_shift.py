@@ -17,6 +17,7 @@ from tracker.heading import DarkBlob, dark_moments, darkness, resolve_heading
 from tracker.histogram import bhattacharyya, bin_lut, weighted_model
 from tracker.params import MSFTMParams
 from tracker.result import TrackResult
+from tracker.select import box_at_point
 from tracker.target import BodyPose, TargetModel, measure_body
 
 _EPS = 1e-12
@@ -157,6 +158,23 @@ class MeanShift:
         return self._result(
             (body.cx, body.cy), (body.cx, body.cy), body.heading_rad, 1.0, 1.0, 1.0, True, 0
         )
+
+    def init_at_point(
+        self,
+        image: np.ndarray,
+        point: tuple[float, float],
+        heading_rad: float | None = None,
+    ) -> TrackResult:
+        """init on the body an operator clicked at (or a few px beside), point (u, v) px:
+        the box is grown from the local contrast around it (tracker.select), either
+        polarity. Raises TrackerInitError saying why. Not RT-safe."""
+        p = self.params
+        box = box_at_point(
+            image, point, size_px=max(p.body_length_px, p.body_width_px),
+            contrast_fraction=p.contrast_fraction, polarity=p.polarity,
+            min_contrast_gray=p.min_contrast_gray,
+        )  # fmt: skip
+        return self.init(image, box, heading_rad)
 
     def _start(self, image: np.ndarray, body: BodyPose) -> None:
         self.model = TargetModel(image, body, self.params)
