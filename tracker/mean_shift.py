@@ -11,11 +11,11 @@ import cv2
 import numpy as np
 
 from hal import wrap_angle
-from tracker.acquire import find_candidates
 from tracker.geometry import border_level, roi_gray, rotated_bbox, rotated_patch
-from tracker.heading import DarkBlob, dark_moments, darkness, resolve_heading
+from tracker.heading import DarkBlob, dark_moments, darkness
 from tracker.histogram import bhattacharyya, bin_lut, weighted_model
 from tracker.params import MSFTMParams
+from tracker.redetect import appearance_peaks, frame_level, likelihood
 from tracker.result import TrackResult
 from tracker.select import box_at_point
 from tracker.target import BodyPose, TargetModel, measure_body
@@ -132,6 +132,8 @@ class MeanShift:
         self._lost = False
         self._along = 0.0
         self._velocity = (0.0, 0.0)
+        self._frame_level0 = 1.0
+        self._likelihood: np.ndarray | None = None
 
     @classmethod
     def from_params(cls, p: MSFTMParams) -> MeanShift:
@@ -178,6 +180,8 @@ class MeanShift:
 
     def _start(self, image: np.ndarray, body: BodyPose) -> None:
         self.model = TargetModel(image, body, self.params)
+        self._frame_level0 = frame_level(image)
+        self._likelihood = None
         self._center = (body.cx, body.cy)
         self._heading = body.heading_rad
         self._turn = 0.0
@@ -253,6 +257,10 @@ class MeanShift:
     def _is_low(self, r: TrackResult) -> bool:
         return r.bhattacharyya < self.params.lost_bhattacharyya
 
+    def _is_found(self, r: TrackResult) -> bool:
+        """A re-detected place is the target: its similarity is not low."""
+        return not self._is_low(r)
+
     def _as_lost(self, r: TrackResult) -> TrackResult:
         return TrackResult(
             self._center, r.bbox, None, 0.0, True, r.bhattacharyya, r.ncc, False,
@@ -266,23 +274,20 @@ class MeanShift:
         assert m is not None
         p = self.params
         best: TrackResult | None = None
-        for cand in find_candidates(
-            image,
-            length_px=m.body.length_px,
-            width_px=m.body.width_px,
-            downsample=p.acquire_downsample,
-            contrast=p.acquire_contrast,
-            contrast_fraction=p.contrast_fraction,
-            polarity="dark" if m.polarity > 0 else "bright",
-            min_contrast_gray=p.min_contrast_gray,
-        )[:_MAX_CANDIDATES]:
-            # the direction of the symmetric body is a guess: the one nearest the last heading;
-            # two passes, the first centres the window on the candidate's axis
-            pred = resolve_heading(cand.heading_rad, self._heading)
-            r = self._track(image, (cand.cx, cand.cy), pred)
+        if self._likelihood is None:
+            self._likelihood = likelihood(m)
+        gain = self._frame_level0 / max(frame_level(image), 1.0)
+        peaks = appearance_peaks(
+            image, m, self._likelihood, gain, p.acquire_downsample, _MAX_CANDIDATES
+        )
+        for cx, cy in peaks:
+            # the heading there (of the two directions of the symmetric body, the one nearest
+            # the last heading); two passes, the first centres the window on the body's axis
+            pred = self._heading_at(image, cx, cy)
+            r = self._track(image, (cx, cy), pred)
             if r.heading is not None:
                 r = self._track(image, r.center, r.heading)
-            if not self._is_low(r) and (best is None or r.score > best.score):
+            if self._is_found(r) and (best is None or r.score > best.score):
                 best = r
         if best is None:
             none = self._result(self._center, self._center, None, 0.0, 0.0, math.nan, False, 0)
@@ -296,6 +301,16 @@ class MeanShift:
             self._heading = best.heading  # no turn rate across the gap
         self._commit(image, best)
         return best
+
+    def _heading_at(self, image: np.ndarray, cx: float, cy: float) -> float:
+        """Heading to start a re-detected target with: the axis of the body-like pixels around
+        (cx, cy), on the branch nearest the last heading (the last heading without one)."""
+        m = self.model
+        assert m is not None
+        side = m.window_w
+        window, _ = rotated_patch(image, cx, cy, self._heading, side, side)
+        blob = self._blob(window, m.water_level)
+        return self._heading if blob is None else wrap_angle(self._heading + blob.axis_rad)
 
     def _track(self, image: np.ndarray, start: tuple[float, float], pred: float) -> TrackResult:
         m = self.model

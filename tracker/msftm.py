@@ -19,6 +19,7 @@ import numpy as np
 
 from tracker.geometry import apply, border_level, rotated_patch
 from tracker.mean_shift import MeanShift, mean_shift
+from tracker.redetect import headings_to_try
 from tracker.result import TrackResult
 from tracker.target import BodyPose
 from tracker.template import TemplateModel, match
@@ -32,6 +33,8 @@ _OFFSET_BLEND = 0.3
 # body's anti-aliased edge values)
 _WATER_FRACTION = 0.15
 _BODY_FRACTION = 0.55
+# headings tried at a re-detected place (across the half turn: 15 deg apart)
+_REDETECT_HEADINGS = 12
 
 
 class MSFTM(MeanShift):
@@ -59,6 +62,21 @@ class MSFTM(MeanShift):
         # the body-frame template and footprint turn with the heading: 180 deg about the centre
         self.template.rotate_half_turn()
         self._footprint = np.ascontiguousarray(self._footprint[::-1, ::-1])
+
+    def _heading_at(self, image: np.ndarray, cx: float, cy: float) -> float:
+        """Heading to start a re-detected target with: of the headings across the half turn
+        nearest the last one, where T_k matches best. Not RT-safe (a dozen matches)."""
+        best_n, best_h = -math.inf, self._heading
+        for h in headings_to_try(self._heading, _REDETECT_HEADINGS):
+            n = self._match_at(image, cx, cy, h)[0]
+            if n > best_n:
+                best_n, best_h = n, h
+        return best_h
+
+    def _is_found(self, r: TrackResult) -> bool:
+        """A re-detected place is the target only when both measures are good: rho not low
+        and T_k accepted there (a wrong place can pass one of them)."""
+        return r.bhattacharyya >= self.params.lost_bhattacharyya and r.template_accepted
 
     def _is_low(self, r: TrackResult) -> bool:
         p = self.params
