@@ -365,9 +365,29 @@ SPECS: dict[str, ScenarioSpec] = {
             replace(_REF, exposure_ms=10.0, noise_sigma=10.0),
             defocus_px=2.0,
         ),  # fmt: skip
+        # appearance classes (issue 13): the swimmer does not look like the reference one
+        ScenarioSpec(
+            "bright_on_dark",
+            "bright body (220) and joint (170) on dark water (40), dim rim and bench",
+            replace(
+                _REF,
+                water_gray=40.0,
+                body_gray=220.0,
+                joint_gray=170.0,
+                rim_gray=90.0,
+                outside_gray=60.0,
+            ),
+        ),  # fmt: skip
+        ScenarioSpec(
+            "low_contrast",
+            "body 120 and joint 140 on water 170: 42 % of the reference contrast",
+            replace(_REF, body_gray=120.0, joint_gray=140.0),
+        ),  # fmt: skip
     )
 }
 SCENARIOS: tuple[str, ...] = tuple(SPECS)
+# the seven scenarios of the first suite (dark reference swimmer; kept no worse)
+ORIGINAL_SCENARIOS: tuple[str, ...] = SCENARIOS[:7]
 
 
 class ScenarioRun:

@@ -37,6 +37,8 @@ _POLARITY = {"dark": DARK, "bright": BRIGHT}
 _PEAK_PERCENTILE = 98.0
 # a body stands out of the water by at least this many robust sigmas of its texture and noise
 _NOISE_SIGMAS = 4.0
+# the contrast weight of a body pixel saturates at this fraction of (peak - threshold)
+_SATURATION = 0.5
 
 
 @dataclass(frozen=True)
@@ -185,7 +187,9 @@ def measure_body(
     # graded contrast of that blob (grown by a pixel to keep its anti-aliased edge), relative
     # to the local water so that a shadow across the body does not move the centroid
     sel = cv2.dilate((labels == best).astype(np.uint8), np.ones((3, 3), np.uint8))
-    d = np.maximum(c - thr, 0.0) * sel
+    # saturated at half the body's contrast: inside the body the water's texture and the
+    # noise then weigh nothing (a faint body would be pulled by them), the edge stays graded
+    d = np.clip(c - thr, 0.0, _SATURATION * (peak - float(thr))) * sel
     # at least ~20 px of full-contrast body
     blob = dark_moments(d, min_mass=20.0 * max(peak - float(thr), 1e-3))
     if blob is None:

@@ -11,7 +11,7 @@ import pytest
 
 from tools import bench_tracker as bt
 from tools.baselines import from_pixel_box, to_pixel_box, tracker_specs
-from tools.challenge_suite import SCENARIOS, build, occlusion_window
+from tools.challenge_suite import SCENARIOS, SPECS, build, occlusion_window
 
 
 class StepClock:
@@ -39,9 +39,15 @@ def test_every_scenario_renders_full_size_frames_with_consistent_truth():
             assert image.shape == (1024, 1280) and image.dtype == np.uint8
             x, y, w, h = gt.bbox
             assert x < gt.center_px[0] < x + w and y < gt.center_px[1] < y + h
-            # the body (gray 50 at gain 1) is drawn where the truth says
+            # the body (gray 50 at gain 1, or the scenario's look) is drawn where the truth says
             u, v = round(gt.center_px[0]), round(gt.center_px[1])
-            assert image[v - 40 : v + 41, u - 40 : u + 41].min() < 110
+            patch = image[v - 40 : v + 41, u - 40 : u + 41].astype(float)
+            cam = SPECS[name].camera
+            reach = 0.6 * (cam.body_gray - cam.water_gray)
+            if reach < 0:
+                assert patch.min() < cam.water_gray + reach
+            else:
+                assert patch.max() > cam.water_gray + reach
             assert -math.pi <= gt.heading_rad < math.pi
 
 

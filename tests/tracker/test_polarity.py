@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tests.tracker.synth import Scene, Truth
-from tools.challenge_suite import SCENARIOS, build
+from tools.challenge_suite import SCENARIOS, SPECS, build
 from tracker import MSFTM, TrackerInitError
 from tracker.target import BRIGHT, DARK, measure_body
 
@@ -16,13 +16,15 @@ BOX = (590, 480, 100, 64)  # loose box around a body at (640, 512), heading 0.3
 
 @pytest.mark.parametrize("seed", [1, 11])
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_auto_polarity_finds_the_dark_swimmer_and_its_inverse_bright(name, seed):
+def test_auto_polarity_finds_the_swimmer_of_each_scenario_and_of_its_inverse(name, seed):
     # the first frame of each challenge scenario (shadows, debris, tweezers beside the body)
     image, gt = next(iter(build(name, 2, seed).frames()))
-    dark = measure_body(image, gt.bbox)
-    bright = measure_body(255 - image, gt.bbox)
-    assert (dark.polarity, bright.polarity) == (DARK, BRIGHT)
-    for b in (dark, bright):
+    cam = SPECS[name].camera
+    kind = BRIGHT if cam.body_gray > cam.water_gray else DARK
+    found = measure_body(image, gt.bbox)
+    inverse = measure_body(255 - image, gt.bbox)
+    assert (found.polarity, inverse.polarity) == (kind, -kind)
+    for b in (found, inverse):
         assert math.hypot(b.cx - gt.center_px[0], b.cy - gt.center_px[1]) < 1.0
 
 
