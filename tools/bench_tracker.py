@@ -1,7 +1,7 @@
 """Tracker benchmark: the challenge suite (or a recorded video) through every tracker.
 
     python -m tools.bench_tracker [--frames 1000] [--out DIR] [--scenarios a,b] \\
-        [--trackers msftm,csrt,...] [--seed 1] [--video FILE --gt FILE]
+        [--trackers msftm,csrt,...] [--seed 1] [--video FILE --gt FILE] [--sequences DIR]
 
 Every tracker sees the same frames (the scenario is rendered again, deterministically, for
 each tracker, so that no tracker runs with another's data in the caches), initialised on
@@ -26,6 +26,11 @@ Writes DIR/bench.json and DIR/precision.png (fraction of frames within a centre-
 threshold, per tracker, per scenario and pooled) and prints a table like the paper's
 Table I. --video/--gt scores a recording: gt has one `x,y,w,h` line per frame (integer pixel
 box, top-left pixel x, y, OpenCV/OTB style, 0-based; commas, tabs or spaces).
+--sequences DIR scores a lab's own recordings in the OTB layout: DIR/<name>/img/*.jpg|png
+(frames in name order) and DIR/<name>/groundtruth_rect.txt (as --gt), one sequence per
+folder; the tracking literature's precision (centre error <= 20 px) and success (IoU >= 0.5)
+are reported per sequence and pooled; a tracker whose init refuses a sequence is reported
+with its reason (no frame of it scored).
 """
 
 from __future__ import annotations
@@ -52,6 +57,8 @@ from tools.challenge_suite import SCENARIOS, SPECS, build
 
 PX_PER_MM = 10.0
 ACCURACY_PX = 1.0 * PX_PER_MM  # 1 mm
+PRECISION_PX = 20.0  # the tracking literature's precision threshold (OTB)
+_IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 DEFINITION = (
     "accuracy = fraction of scored frames (1..N-1) whose centre error is <= 1 mm (10 px); "
     "success = IoU >= 0.5; heading p95 in degrees (missing heading = 180); losses = "
@@ -106,6 +113,7 @@ def metrics(t: Track) -> dict[str, object]:
     out.update(
         accuracy=float(np.mean(e <= ACCURACY_PX)),
         within_1px=float(np.mean(e <= 1.0)),
+        precision_20px=float(np.mean(e <= PRECISION_PX)),
         success=float(np.mean(np.asarray(t.iou) >= 0.5)),
         center_err_mean_px=float(e.mean()),
         center_err_p95_px=float(np.percentile(e, 95)),
@@ -245,6 +253,35 @@ def video_frames(video: Path, gt: Path) -> Iterator[tuple[np.ndarray, Truth]]:
         cap.release()
 
 
+def find_sequences(root: Path) -> dict[str, Path]:
+    """The OTB-layout sequences under root: name -> folder holding img/ and
+    groundtruth_rect.txt. Raises ValueError when there is none."""
+    seqs = {
+        d.name: d
+        for d in sorted(root.iterdir() if root.is_dir() else [])
+        if (d / "img").is_dir() and (d / "groundtruth_rect.txt").is_file()
+    }
+    if not seqs:
+        raise ValueError(f"no <name>/img/ + <name>/groundtruth_rect.txt sequence under {root}")
+    return seqs
+
+
+def sequence_frames(folder: Path) -> Iterator[tuple[np.ndarray, Truth]]:
+    """Frames of one OTB-layout sequence (img/ in name order) with its ground truth (no
+    heading); stops at the shorter of the two. Gray images stay Mono8."""
+    boxes = read_gt(folder / "groundtruth_rect.txt")
+    files = sorted(p for p in (folder / "img").iterdir() if p.suffix.lower() in _IMAGE_SUFFIXES)
+    for b, path in zip(boxes, files, strict=False):
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise OSError(f"cannot read image {path}")
+        if img.ndim == 3 and img.shape[2] == 4:
+            img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+        if img.dtype != np.uint8:  # 16-bit recordings: the top 8 bits
+            img = (img >> 8).astype(np.uint8)
+        yield img, Truth((b[0] + 0.5 * b[2], b[1] + 0.5 * b[3]), b, None)
+
+
 # ---------------------------------------------------------------------------- reporting
 def _fmt(v: object, pct: bool = False, nd: int = 2) -> str:
     if v is None:
@@ -358,10 +395,13 @@ def main(
     ap.add_argument("--trackers", default="all", help="comma list of keys, or all")
     ap.add_argument("--video", type=Path, help="score a recording instead of the suite")
     ap.add_argument("--gt", type=Path, help="ground truth of --video (x,y,w,h per line)")
+    ap.add_argument("--sequences", type=Path, help="score OTB-layout recordings under DIR")
     ap.add_argument("--cv-threads", type=int, default=1, help="cv2.setNumThreads (default 1)")
     a = ap.parse_args(argv)
     if (a.video is None) != (a.gt is None):
         ap.error("--video and --gt go together")
+    if a.video is not None and a.sequences is not None:
+        ap.error("--video and --sequences are two sources: give one")
     clock = clock if clock is not None else WallClock()
     cpu_clock = cpu_clock if cpu_clock is not None else ThreadCpuClock()
     threads_before = cv2.getNumThreads()
@@ -381,7 +421,13 @@ def _run(a: argparse.Namespace, ap: argparse.ArgumentParser, clock: Clock, cpu_c
     notes = [specs_all[k].note for k in want if specs_all[k].make is None]
     specs = [specs_all[k] for k in want if specs_all[k].make is not None]
     labels = {s.key: s.label for s in specs}
-    if a.video is None:
+    if a.sequences is not None:
+        try:
+            found = find_sequences(a.sequences)
+        except ValueError as e:
+            ap.error(str(e))
+        sequences = {n: (lambda d=d: sequence_frames(d)) for n, d in found.items()}
+    elif a.video is None:
         names = a.scenarios.split(",")
         bad = [n for n in names if n not in SPECS]
         if bad:
@@ -408,10 +454,17 @@ def _run(a: argparse.Namespace, ap: argparse.ArgumentParser, clock: Clock, cpu_c
         m["unrecovered"] = sum(bool(results[n][k].get("unrecovered")) for n in results)
     doc = {
         "definition": DEFINITION,
-        "source": "video" if a.video else "challenge_suite",
-        "frames_per_sequence": a.frames if a.video is None else None,
+        "source": "video" if a.video else ("sequences" if a.sequences else "challenge_suite"),
+        "frames_per_sequence": a.frames if a.video is None and a.sequences is None else None,
         "seed": a.seed,
-        "sequences": {n: (SPECS[n].description if n in SPECS else str(a.video)) for n in tracks},
+        "sequences": {
+            n: (
+                SPECS[n].description
+                if n in SPECS and a.sequences is None
+                else str(a.sequences / n if a.sequences else a.video)
+            )
+            for n in tracks
+        },  # fmt: skip
         "trackers": {s.key: s.label for s in specs},
         "skipped": notes,
         "machine": {
@@ -438,6 +491,13 @@ def _run(a: argparse.Namespace, ap: argparse.ArgumentParser, clock: Clock, cpu_c
     (a.out / "bench.json").write_text(json.dumps(doc, indent=2))
     precision_plot(tracks, labels, a.out / "precision.png")
     print(table(results, totals, labels))
+    if a.sequences is not None:
+        print(f"\nprecision (centre error <= {PRECISION_PX:g} px) / success (IoU >= 0.5), %")
+        for n in [*results, "pooled"]:
+            per = totals if n == "pooled" else results[n]
+            cells = [f"{labels[k]} {_fmt(per[k].get('precision_20px'), True)}/"
+                     f"{_fmt(per[k].get('success'), True)}" for k in per]  # fmt: skip
+            print(f"{n:<16} " + "  ".join(cells))
     print(f"\n{DEFINITION}")
     print(f"load average {load0} -> {doc['machine']['loadavg_end']}, {wall_s:.0f} s; "
           f"wrote {a.out / 'bench.json'} and {a.out / 'precision.png'}")  # fmt: skip

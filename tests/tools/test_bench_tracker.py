@@ -211,3 +211,39 @@ def test_bench_cli_scores_a_recorded_video_with_otb_ground_truth(tmp_path, capsy
     assert m["frames"] == 29 and m["accuracy"] == 1.0 and m["success"] > 0.9
     assert "heading_p95_deg" not in m
     assert "clip.avi" in capsys.readouterr().out
+
+
+def test_bench_cli_scores_otb_layout_sequences_with_precision_and_success(tmp_path, capsys):
+    root = tmp_path / "lab"
+    for name, scen, colour in (
+        ("dark_swimmer", "clean", False),
+        ("bright", "bright_on_dark", True),
+    ):
+        (root / name / "img").mkdir(parents=True)
+        lines = []
+        for image, gt in build(scen, 8, seed=5).frames():
+            img = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if colour else image
+            suffix = "jpg" if colour else "png"
+            # JPEG at full quality: near-lossless, and the reader must take both kinds
+            cv2.imwrite(str(root / name / "img" / f"{gt.index + 1:04d}.{suffix}"), img,
+                        [cv2.IMWRITE_JPEG_QUALITY, 100])  # fmt: skip
+            lines.append(",".join(str(v) for v in to_pixel_box(gt.bbox)))
+        (root / name / "groundtruth_rect.txt").write_text("\n".join(lines))
+    (root / "not_a_sequence").mkdir()
+    out = tmp_path / "out"
+    argv = ["--sequences", str(root), "--trackers", "msftm", "--out", str(out)]
+    assert bt.main(argv, clock=StepClock(), cpu_clock=StepClock()) == 0
+    doc = json.loads((out / "bench.json").read_text())
+    assert doc["source"] == "sequences" and set(doc["results"]) == {"dark_swimmer", "bright"}
+    for name in ("dark_swimmer", "bright"):
+        m = doc["results"][name]["msftm"]
+        assert m["frames"] == 7 and "error" not in m
+        assert m["precision_20px"] == 1.0 and m["success"] == 1.0
+    assert "precision (centre error <= 20 px)" in capsys.readouterr().out
+
+
+def test_bench_cli_refuses_a_folder_without_otb_sequences(tmp_path):
+    with pytest.raises(SystemExit) as e:
+        bt.main(["--sequences", str(tmp_path), "--out", str(tmp_path / "o")],
+                clock=StepClock(), cpu_clock=StepClock())  # fmt: skip
+    assert e.value.code == 2
