@@ -323,11 +323,12 @@ def table(results: dict[str, dict[str, dict]], totals: dict[str, dict], labels: 
     lines.append("")
     hdr = ("scenario", "tracker", "acc%", "1px%", "IoU%", "err_mean", "err_p95", "head95",
            "losses", "unrec", "ms_med", "ms_p99", "cpu_med", "cpu_p99")  # fmt: skip
-    lines.append(f"{hdr[0]:13s}{hdr[1]:12s}" + "".join(f"{h:>9s}" for h in hdr[2:]))
+    ws = max(13, *(len(s) + 1 for s in results))  # a lab's sequence names may be long
+    lines.append(f"{hdr[0]:{ws}s}{hdr[1]:12s}" + "".join(f"{h:>9s}" for h in hdr[2:]))
     for s, per in results.items():
         for k, m in per.items():
             if "accuracy" not in m:
-                lines.append(f"{s:13s}{labels[k]:12s} {m.get('error', 'no frames')}")
+                lines.append(f"{s:{ws}s}{labels[k]:12s} {m.get('error', 'no frames')}")
                 continue
             cells = (
                 _fmt(m["accuracy"], True), _fmt(m["within_1px"], True), _fmt(m["success"], True),
@@ -336,7 +337,7 @@ def table(results: dict[str, dict[str, dict]], totals: dict[str, dict], labels: 
                 _fmt(m["time_median_ms"], nd=3), _fmt(m["time_p99_ms"], nd=3),
                 _fmt(m["cpu_median_ms"], nd=3), _fmt(m["cpu_p99_ms"], nd=3),
             )  # fmt: skip
-            lines.append(f"{s:13s}{labels[k]:12s}" + "".join(f"{c:>9s}" for c in cells))
+            lines.append(f"{s:{ws}s}{labels[k]:12s}" + "".join(f"{c:>9s}" for c in cells))
     return "\n".join(lines)
 
 
