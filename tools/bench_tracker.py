@@ -323,7 +323,7 @@ def table(results: dict[str, dict[str, dict]], totals: dict[str, dict], labels: 
     lines.append("")
     hdr = ("scenario", "tracker", "acc%", "1px%", "IoU%", "err_mean", "err_p95", "head95",
            "losses", "unrec", "ms_med", "ms_p99", "cpu_med", "cpu_p99")  # fmt: skip
-    ws = max(13, *(len(s) + 1 for s in results))  # a lab's sequence names may be long
+    ws = max([13, *(len(s) + 1 for s in results)])  # a lab's sequence names may be long
     lines.append(f"{hdr[0]:{ws}s}{hdr[1]:12s}" + "".join(f"{h:>9s}" for h in hdr[2:]))
     for s, per in results.items():
         for k, m in per.items():
