@@ -10,6 +10,8 @@ scales its brightness with the illumination gain like the rest of the scene.
                  swimmer), present only while the track gives a pose
     MovingShadow a soft dark blob crossing the dish (a hand, a cloud of turbidity)
     ExtraBlur    defocus around the swimmer (Gaussian, ROI only)
+    Glare        a soft bright specular patch crossing the dish (additive, saturating)
+    BurnedInText a frame-time stamp and a scale bar burned into the image (microscope style)
 """
 
 from __future__ import annotations
@@ -199,3 +201,60 @@ class ExtraBlur:
             return
         roi = image[v0:v1, u0:u1]
         roi[...] = cv2.GaussianBlur(roi, (0, 0), self.sigma_px, borderType=cv2.BORDER_REPLICATE)
+
+
+class Glare(MovingShadow):
+    """A Gaussian specular patch (std sigma_mm) at c0 + v t adding up to `add_gray` (times
+    the gain) at its centre, saturating at white: reflections of the lamp on the water."""
+
+    def __init__(
+        self,
+        centre_mm: tuple[float, float],
+        velocity_mm_s: tuple[float, float],
+        cal: CameraCalibration,
+        sigma_mm: float = 2.5,
+        add_gray: float = 120.0,
+    ) -> None:
+        super().__init__(centre_mm, velocity_mm_s, cal, sigma_mm, 0.0)
+        self.add_gray = add_gray
+
+    def apply(self, image: np.ndarray, t_s: float, gain: float, body_bbox_px: object) -> None:
+        """RT-safe (one float ROI of 6 sigma square)."""
+        h, w = image.shape[:2]
+        cu, cv = self.centre_px_at(t_s)
+        r = 3.0 * self.sigma_px
+        u0, u1 = max(0, math.floor(cu - r)), min(w, math.ceil(cu + r) + 1)
+        v0, v1 = max(0, math.floor(cv - r)), min(h, math.ceil(cv + r) + 1)
+        if u1 <= u0 or v1 <= v0:
+            return
+        k = np.float32(-0.5 / self.sigma_px**2)
+        du = np.arange(u0, u1, dtype=np.float32)[None, :] - np.float32(cu)
+        dv = np.arange(v0, v1, dtype=np.float32)[:, None] - np.float32(cv)
+        # I += add gain exp(-r^2 / (2 sigma^2)), clipped at 255
+        a = np.float32(self.add_gray * gain) * np.exp(k * (du * du + dv * dv))
+        roi = image[v0:v1, u0:u1]
+        roi[...] = np.clip(roi + a + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
+
+
+class BurnedInText:
+    """A time stamp ("t = 1.23 s", top left) and a scale bar with its label (bottom right)
+    burned into the frame in `gray`, as microscope cameras and lab recordings have them."""
+
+    def __init__(
+        self, cal: CameraCalibration, bar_mm: float = 5.0, gray: float = 255.0, scale: float = 1.2
+    ) -> None:
+        self.bar_px = round(bar_mm * cal.px_per_mm)
+        self.bar_label = f"{bar_mm:g} mm"
+        self.gray = float(gray)
+        self.scale = scale
+
+    def apply(self, image: np.ndarray, t_s: float, gain: float, body_bbox_px: object) -> None:
+        """RT-safe (OpenCV text and one rectangle)."""
+        h, w = image.shape[:2]
+        font, th = cv2.FONT_HERSHEY_SIMPLEX, 2
+        cv2.putText(image, f"t = {t_s:6.2f} s", (20, 45), font, self.scale, self.gray, th,
+                    cv2.LINE_AA)  # fmt: skip
+        x1, y1 = w - 30, h - 30
+        cv2.rectangle(image, (x1 - self.bar_px, y1 - 8), (x1, y1), self.gray, -1)
+        cv2.putText(image, self.bar_label, (x1 - self.bar_px, y1 - 20), font, self.scale,
+                    self.gray, th, cv2.LINE_AA)  # fmt: skip

@@ -33,7 +33,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from hal import CameraCalibration, wrap_angle
-from sim_hal.features import Debris, ExtraBlur, MovingOccluder, MovingShadow, Occluder
+from sim_hal.features import (
+    BurnedInText,
+    Debris,
+    ExtraBlur,
+    Glare,
+    MovingOccluder,
+    MovingShadow,
+    Occluder,
+)
 from sim_hal.params import DisturbanceParams, SimCameraParams, SwimmerParams
 from sim_hal.render import SceneFeature, SwimmerRenderer
 from sim_hal.swimmer import SwimmerModel, eq7_speed_mm_s
@@ -220,6 +228,24 @@ def _shadows(traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration)
     return out
 
 
+def _glare(traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration) -> list:
+    """Specular patches (sigma 2.5 mm, +60 gray) crossing the swimmer every 1.5 s from
+    t = 0.4 s at 10-20 mm/s, missing its centre by up to 2 mm."""
+    out: list[SceneFeature] = []
+    t_end = float(traj.t_s[-1])
+    tc = 0.4
+    while tc < t_end + 1.0:
+        x, y, _ = traj.pose_at(min(tc, t_end))
+        a = 2.0 * math.pi * rng.random()
+        v = float(rng.uniform(10.0, 20.0))
+        vel = (v * math.cos(a), v * math.sin(a))
+        off = float(rng.uniform(-2.0, 2.0))
+        c0 = (x - vel[0] * tc - off * math.sin(a), y - vel[1] * tc + off * math.cos(a))
+        out.append(Glare(c0, vel, cal, sigma_mm=2.5, add_gray=60.0))
+        tc += 1.5
+    return out
+
+
 # debris never touches the body (it would be pushed, not swum through): at least this gap
 _DEBRIS_GAP_MM = 0.3
 
@@ -379,6 +405,18 @@ SPECS: dict[str, ScenarioSpec] = {
             ),
         ),  # fmt: skip
         ScenarioSpec(
+            "glare",
+            "specular patches, sigma 2.5 mm, +60 gray, crossing the body every 1.5 s",
+            _REF,
+            trouble="glare",
+        ),  # fmt: skip
+        ScenarioSpec(
+            "text_overlay",
+            "burned-in time stamp and 5 mm scale bar in white (microscope recording)",
+            _REF,
+            trouble="text",
+        ),  # fmt: skip
+        ScenarioSpec(
             "low_contrast",
             "body 120 and joint 140 on water 170: 42 % of the reference contrast",
             replace(_REF, body_gray=120.0, joint_gray=140.0),
@@ -419,6 +457,10 @@ class ScenarioRun:
             feats += _shadows(self.trajectory, r_feat, self.cal)
         elif spec.trouble == "debris":
             feats += _debris(self.trajectory, self.swimmer, r_feat, self.cal)
+        elif spec.trouble == "glare":
+            feats += _glare(self.trajectory, r_feat, self.cal)
+        elif spec.trouble == "text":
+            feats.append(BurnedInText(self.cal))
         elif spec.trouble == "tweezers":
             feats += _tweezers(self.trajectory, self.swimmer, self.cal, n_frames)
         if spec.defocus_px > 0.0:

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from sim_hal import SimCameraParams, SwimmerParams, SwimmerRenderer
+from sim_hal.features import BurnedInText, Glare
 
 from .helpers import CAM_CAL, CLEAN_CAMERA, darkest_blob_centroid
 
@@ -150,3 +151,24 @@ def test_a_bright_swimmer_on_dark_water_is_drawn_bright_at_the_drawn_centre():
     # the bright body is the dark one of the inverted frame, at the same drawn centre
     cu, cv = darkest_blob_centroid(255 - out.image, 255.0 - 40.0)
     assert math.hypot(cu - out.centre_px[0], cv - out.centre_px[1]) < 0.1
+
+
+def test_glare_adds_light_at_its_centre_saturating_at_white():
+    g = Glare((0.0, 0.0), (10.0, 0.0), CAM_CAL, sigma_mm=2.5, add_gray=60.0)
+    out = renderer(features=(g,)).render(30.0, 30.0, 0.0, 0.0, 0.5)
+    u, v = (round(a) for a in CAM_CAL.to_px(5.0, 0.0))  # moved 5 mm in 0.5 s
+    water = CLEAN_CAMERA.water_gray
+    assert out.image[v, u] == pytest.approx(water + 60.0, abs=1.0)
+    hot = Glare((0.0, 0.0), (0.0, 0.0), CAM_CAL, add_gray=200.0)
+    u0, v0 = (round(a) for a in CAM_CAL.to_px(0.0, 0.0))
+    assert renderer(features=(hot,)).render(30.0, 30.0, 0.0, 0.0, 0.0).image[v0, u0] == 255
+
+
+def test_burned_in_text_changes_with_time_and_leaves_the_dish_alone():
+    r = renderer(features=(BurnedInText(CAM_CAL),))
+    a = r.render(0.0, 0.0, 0.0, 0.0, 0.0).image
+    b = r.render(0.0, 0.0, 0.0, 0.0, 1.0).image
+    plain = CLEAN.render(0.0, 0.0, 0.0, 0.0, 0.0).image
+    assert (a[:60, :300] == 255).any() and not np.array_equal(a[:60, :300], b[:60, :300])
+    assert (a[-60:, -120:] == 255).any()  # the scale bar
+    assert np.array_equal(a[100:-100, 100:-100], plain[100:-100, 100:-100])
