@@ -3,7 +3,8 @@
 Coarse: downsample, estimate the water by a gray closing (which erases dark structures
 narrower than the body is wide, but keeps the wide dish rim and the vignetting), keep pixels
 darker than the water by a contrast fraction, and take connected blobs of about the body's
-area. Fine: measure each blob's centre, axis and extent at full resolution.
+area; a bright body is searched for the same way on the inverted frame. Fine: measure each
+blob's centre, axis and extent at full resolution.
 Not RT-safe (touches the whole frame once); the tracker calls it only when lost.
 """
 
@@ -24,6 +25,9 @@ _AREA_RANGE = (0.35, 2.5)
 _LENGTH_RANGE = (0.5, 1.6)
 _WIDTH_RANGE = (0.4, 2.2)
 _BBOX_PAD_PX = 4
+# the coarse threshold adapts down to this many robust sigmas of the water, never below the floor
+_NOISE_SIGMAS = 6.0
+_MIN_CONTRAST = 0.08
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,9 +55,12 @@ def find_candidates(
     width_px: float,
     downsample: int,
     contrast: float,
-    dark_fraction: float,
+    contrast_fraction: float = 0.35,
+    polarity: str = "auto",
+    min_contrast_gray: float = 15.0,
 ) -> list[Candidate]:
-    """Swimmer-like dark blobs of the whole frame, best first."""
+    """Swimmer-like blobs of the whole frame, best first: dark ones, bright ones, or both
+    ("auto"; a bright body is a dark one of the inverted frame, so both are scored alike)."""
     f = max(1, int(downsample))
     hgt, wid = image.shape[:2]
     if f > 1:
@@ -61,13 +68,38 @@ def find_candidates(
     else:
         small = image
     g = to_gray(small).astype(np.float32)
+    out: list[Candidate] = []
+    kinds = ("dark", "bright") if polarity == "auto" else (polarity,)
+    for kind in kinds:
+        gk = g if kind == "dark" else np.float32(255.0) - g
+        out += _candidates(image, gk, f, length_px, width_px, contrast, kind,
+                           contrast_fraction, min_contrast_gray)  # fmt: skip
+    out.sort(key=lambda c: c.score, reverse=True)
+    return out
+
+
+def _candidates(
+    image: np.ndarray,
+    g: np.ndarray,
+    f: int,
+    length_px: float,
+    width_px: float,
+    contrast: float,
+    kind: str,
+    contrast_fraction: float,
+    min_contrast_gray: float,
+) -> list[Candidate]:
+    """Dark blobs of the (downsampled by f, inverted for bright) gray frame g."""
     # water estimate: closing with a square wider than the body erases the body only
     k = 2 * math.ceil(width_px / f) + 1
     se = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
     water = cv2.morphologyEx(g, cv2.MORPH_CLOSE, se)
-    # darkening as a fraction of the local water: (W - I) / W > contrast
+    # darkening as a fraction of the local water: (W - I) / W > contrast, or less where the
+    # frame's own water is calm enough to see a fainter body (_NOISE_SIGMAS of its spread)
     rel = (water - g) / np.maximum(water, 1.0)
-    mask = (rel > contrast).astype(np.uint8)
+    med, p16 = (float(a) for a in np.percentile(rel[::2, ::2], (50.0, 16.0)))
+    thr = min(contrast, max(med + _NOISE_SIGMAS * (med - p16), _MIN_CONTRAST))
+    mask = (rel > thr).astype(np.uint8)
     # join the two blocks across the lighter joint
     mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
     n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
@@ -81,7 +113,7 @@ def find_candidates(
         x, y, w, h = (int(stats[i, j]) for j in range(4))
         bbox = (x * f, y * f, w * f, h * f)
         try:
-            body = measure_body(image, bbox, dark_fraction)
+            body = measure_body(image, bbox, contrast_fraction, None, kind, min_contrast_gray)
         except ValueError:
             continue
         lr, wr = body.length_px / length_px, body.width_px / width_px
@@ -92,9 +124,14 @@ def find_candidates(
         # closer to the expected size and darker is better
         peak = float(rel[y : y + h, x : x + w].max())
         score = peak / (1.0 + abs(math.log(lr)) + abs(math.log(wr)) + abs(math.log(ratio)))
-        out.append(Candidate(body.cx, body.cy, body.heading_rad, body.length_px,
-                             body.width_px, score))  # fmt: skip
-    out.sort(key=lambda c: c.score, reverse=True)
+        cand = Candidate(body.cx, body.cy, body.heading_rad, body.length_px,
+                         body.width_px, score)  # fmt: skip
+        try:
+            # the box handed to init must give the same body back (init measures again)
+            measure_body(image, cand.bbox(), contrast_fraction, None, kind, min_contrast_gray)
+        except ValueError:
+            continue
+        out.append(cand)
     return out
 
 
@@ -110,9 +147,11 @@ def find_swimmer(
     """(x, y, w, h) px box around the most swimmer-like blob of the frame, or None.
 
     Defaults come from params (MSFTMParams: body_length_px, body_width_px, acquire_downsample,
-    acquire_contrast, dark_fraction); a keyword overrides its field. length_px, width_px:
+    acquire_contrast, contrast_fraction, polarity, min_contrast_gray); a keyword overrides its
+    field. length_px, width_px:
     expected body size; downsample: coarse scale factor; contrast: min darkening of a blob as
-    a fraction of the local water level. Not RT-safe."""
+    a fraction of the local water level (of its headroom to white for a bright blob). Not
+    RT-safe."""
     p = params if params is not None else MSFTMParams()
     c = find_candidates(
         image,
@@ -120,6 +159,8 @@ def find_swimmer(
         width_px=p.body_width_px if width_px is None else width_px,
         downsample=p.acquire_downsample if downsample is None else downsample,
         contrast=p.acquire_contrast if contrast is None else contrast,
-        dark_fraction=p.dark_fraction,
+        contrast_fraction=p.contrast_fraction,
+        polarity=p.polarity,
+        min_contrast_gray=p.min_contrast_gray,
     )
     return c[0].bbox() if c else None

@@ -11,12 +11,13 @@ import cv2
 import numpy as np
 
 from hal import wrap_angle
-from tracker.acquire import find_candidates
 from tracker.geometry import border_level, roi_gray, rotated_bbox, rotated_patch
-from tracker.heading import DarkBlob, dark_moments, darkness, resolve_heading
+from tracker.heading import DarkBlob, dark_moments, darkness
 from tracker.histogram import bhattacharyya, bin_lut, weighted_model
 from tracker.params import MSFTMParams
+from tracker.redetect import appearance_peaks, frame_level, likelihood
 from tracker.result import TrackResult
+from tracker.select import box_at_point
 from tracker.target import BodyPose, TargetModel, measure_body
 
 _EPS = 1e-12
@@ -131,6 +132,8 @@ class MeanShift:
         self._lost = False
         self._along = 0.0
         self._velocity = (0.0, 0.0)
+        self._frame_level0 = 1.0
+        self._likelihood: np.ndarray | None = None
 
     @classmethod
     def from_params(cls, p: MSFTMParams) -> MeanShift:
@@ -147,7 +150,10 @@ class MeanShift:
 
         heading_rad (image frame) only picks the direction of the symmetric body; without it
         the heading starts in (-pi/2, pi/2]. Not RT-safe (allocates the models)."""
-        body = measure_body(image, bbox, self.params.dark_fraction, heading_rad)
+        p = self.params
+        body = measure_body(
+            image, bbox, p.contrast_fraction, heading_rad, p.polarity, p.min_contrast_gray
+        )
         self._start(image, body)
         m = self.model
         assert m is not None
@@ -155,8 +161,27 @@ class MeanShift:
             (body.cx, body.cy), (body.cx, body.cy), body.heading_rad, 1.0, 1.0, 1.0, True, 0
         )
 
+    def init_at_point(
+        self,
+        image: np.ndarray,
+        point: tuple[float, float],
+        heading_rad: float | None = None,
+    ) -> TrackResult:
+        """init on the body an operator clicked at (or a few px beside), point (u, v) px:
+        the box is grown from the local contrast around it (tracker.select), either
+        polarity. Raises TrackerInitError saying why. Not RT-safe."""
+        p = self.params
+        box = box_at_point(
+            image, point, size_px=max(p.body_length_px, p.body_width_px),
+            contrast_fraction=p.contrast_fraction, polarity=p.polarity,
+            min_contrast_gray=p.min_contrast_gray,
+        )  # fmt: skip
+        return self.init(image, box, heading_rad)
+
     def _start(self, image: np.ndarray, body: BodyPose) -> None:
         self.model = TargetModel(image, body, self.params)
+        self._frame_level0 = frame_level(image)
+        self._likelihood = None
         self._center = (body.cx, body.cy)
         self._heading = body.heading_rad
         self._turn = 0.0
@@ -232,6 +257,10 @@ class MeanShift:
     def _is_low(self, r: TrackResult) -> bool:
         return r.bhattacharyya < self.params.lost_bhattacharyya
 
+    def _is_found(self, r: TrackResult) -> bool:
+        """A re-detected place is the target: its similarity is not low."""
+        return not self._is_low(r)
+
     def _as_lost(self, r: TrackResult) -> TrackResult:
         return TrackResult(
             self._center, r.bbox, None, 0.0, True, r.bhattacharyya, r.ncc, False,
@@ -245,21 +274,20 @@ class MeanShift:
         assert m is not None
         p = self.params
         best: TrackResult | None = None
-        for cand in find_candidates(
-            image,
-            length_px=m.body.length_px,
-            width_px=m.body.width_px,
-            downsample=p.acquire_downsample,
-            contrast=p.acquire_contrast,
-            dark_fraction=p.dark_fraction,
-        )[:_MAX_CANDIDATES]:
-            # the direction of the symmetric body is a guess: the one nearest the last heading;
-            # two passes, the first centres the window on the candidate's axis
-            pred = resolve_heading(cand.heading_rad, self._heading)
-            r = self._track(image, (cand.cx, cand.cy), pred)
+        if self._likelihood is None:
+            self._likelihood = likelihood(m)
+        gain = self._frame_level0 / max(frame_level(image), 1.0)
+        peaks = appearance_peaks(
+            image, m, self._likelihood, gain, p.acquire_downsample, _MAX_CANDIDATES
+        )
+        for cx, cy in peaks:
+            # the heading there (of the two directions of the symmetric body, the one nearest
+            # the last heading); two passes, the first centres the window on the body's axis
+            pred = self._heading_at(image, cx, cy)
+            r = self._track(image, (cx, cy), pred)
             if r.heading is not None:
                 r = self._track(image, r.center, r.heading)
-            if not self._is_low(r) and (best is None or r.score > best.score):
+            if self._is_found(r) and (best is None or r.score > best.score):
                 best = r
         if best is None:
             none = self._result(self._center, self._center, None, 0.0, 0.0, math.nan, False, 0)
@@ -273,6 +301,16 @@ class MeanShift:
             self._heading = best.heading  # no turn rate across the gap
         self._commit(image, best)
         return best
+
+    def _heading_at(self, image: np.ndarray, cx: float, cy: float) -> float:
+        """Heading to start a re-detected target with: the axis of the body-like pixels around
+        (cx, cy), on the branch nearest the last heading (the last heading without one)."""
+        m = self.model
+        assert m is not None
+        side = m.window_w
+        window, _ = rotated_patch(image, cx, cy, self._heading, side, side)
+        blob = self._blob(window, m.water_level)
+        return self._heading if blob is None else wrap_angle(self._heading + blob.axis_rad)
 
     def _track(self, image: np.ndarray, start: tuple[float, float], pred: float) -> TrackResult:
         m = self.model
@@ -289,7 +327,9 @@ class MeanShift:
     def _blob(
         self, patch: np.ndarray, level: float, mask: np.ndarray | None = None
     ) -> DarkBlob | None:
-        d = darkness(patch, self.params.dark_fraction * level)
+        m = self.model
+        assert m is not None
+        d = darkness(patch, m.body_threshold(level, self.params.contrast_fraction), m.polarity)
         if mask is not None:
             d *= mask
         blob = dark_moments(d, min_mass=10.0)

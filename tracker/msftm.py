@@ -19,6 +19,7 @@ import numpy as np
 
 from tracker.geometry import apply, border_level, rotated_patch
 from tracker.mean_shift import MeanShift, mean_shift
+from tracker.redetect import headings_to_try
 from tracker.result import TrackResult
 from tracker.target import BodyPose
 from tracker.template import TemplateModel, match
@@ -27,10 +28,13 @@ from tracker.template import TemplateModel, match
 _FOOTPRINT_GROW_PX = 4
 # blend of each confident frame's (mean-shift - template) offset into the seed offset
 _OFFSET_BLEND = 0.3
-# a template pixel above this fraction of T_k's water is water; an image pixel below this
-# fraction of the local water is dark (both far from the body's anti-aliased edge values)
-_WATER_FRACTION = 0.9
-_DARK_FRACTION = 0.6
+# a template pixel within this fraction of the body's contrast from T_k's water is water; an
+# image pixel beyond this fraction of it from the local water is body-like (both far from the
+# body's anti-aliased edge values)
+_WATER_FRACTION = 0.15
+_BODY_FRACTION = 0.55
+# headings tried at a re-detected place (across the half turn: 15 deg apart)
+_REDETECT_HEADINGS = 12
 
 
 class MSFTM(MeanShift):
@@ -58,6 +62,21 @@ class MSFTM(MeanShift):
         # the body-frame template and footprint turn with the heading: 180 deg about the centre
         self.template.rotate_half_turn()
         self._footprint = np.ascontiguousarray(self._footprint[::-1, ::-1])
+
+    def _heading_at(self, image: np.ndarray, cx: float, cy: float) -> float:
+        """Heading to start a re-detected target with: of the headings across the half turn
+        nearest the last one, where T_k matches best. Not RT-safe (a dozen matches)."""
+        best_n, best_h = -math.inf, self._heading
+        for h in headings_to_try(self._heading, _REDETECT_HEADINGS):
+            n = self._match_at(image, cx, cy, h)[0]
+            if n > best_n:
+                best_n, best_h = n, h
+        return best_h
+
+    def _is_found(self, r: TrackResult) -> bool:
+        """A re-detected place is the target only when both measures are good: rho not low
+        and T_k accepted there (a wrong place can pass one of them)."""
+        return r.bhattacharyya >= self.params.lost_bhattacharyya and r.template_accepted
 
     def _is_low(self, r: TrackResult) -> bool:
         p = self.params
@@ -116,7 +135,11 @@ class MSFTM(MeanShift):
         has water: tweezers, debris or a shadow's core touching the body, which would drag the
         moments' axis. RT-safe (a few passes over the template-sized patch)."""
         t = self.template.current
-        foreign = (t > _WATER_FRACTION * border_level(t)) & (sub < _DARK_FRACTION * level)
+        m = self.model
+        assert m is not None
+        s = m.polarity
+        water_t = s * (t - m.body_threshold(border_level(t), _WATER_FRACTION)) > 0.0
+        foreign = water_t & (s * (m.body_threshold(level, _BODY_FRACTION) - sub) > 0.0)
         return self._footprint * ~foreign
 
     def _match_at(
