@@ -45,6 +45,13 @@ class RunParams:
     actuation_delay_ms: float = param(
         0.0, "ms", 0.0, 100.0, "from the write to the moment the field takes effect"
     )
+    acquire: str = param(
+        "auto",
+        "-",
+        doc="auto: find the swimmer in the first frame; operator: leave it to the console's "
+        "click-to-select (with the console only: a plain run needs auto)",
+        choices=("auto", "operator"),
+    )
     console_heartbeat_ms: float = param(
         300.0,
         "ms",

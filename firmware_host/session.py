@@ -14,6 +14,7 @@ from firmware_host.exit_codes import ExitCode
 from firmware_host.held_signals import HeldSignals, Interrupted
 from firmware_host.loop import ClosedLoop, Devices, LoopResult
 from firmware_host.runlog import LogWriteError, RunDirError, RunLog, make_run_dir
+from firmware_host.startup import AcquisitionFailed
 from hal import CoilCalibration
 from servo import PathFollower, SpeedModel, make_path
 from tracker import MSFTM, PoseEstimator, find_swimmer
@@ -86,7 +87,7 @@ def make_loop(
         tracker=MSFTM.from_params(cfg.tracker),
         estimator=PoseEstimator(cfg.estimator),
         servo=servo,
-        acquire=lambda image: find_swimmer(image, cfg.tracker),
+        acquire=_acquirer(cfg),
         coil_cal=CoilCalibration.from_params(cfg.coils),
         camera_map=cfg.camera_map,
         run_params=cfg.run,
@@ -98,6 +99,18 @@ def make_loop(
         servo_params=cfg.servo,
         make_servo=lambda path: PathFollower(cfg.servo, path, model),
     )
+
+
+def _acquirer(cfg: BenchConfig):
+    """The start-up's whole-frame search, or (run.acquire = operator) none: the console's
+    operator selects the swimmer, as after a failed acquisition."""
+    if cfg.run.acquire == "operator":
+
+        def leave_to_operator(image):
+            raise AcquisitionFailed("acquisition left to the operator (run.acquire = operator)")
+
+        return leave_to_operator
+    return lambda image: find_swimmer(image, cfg.tracker)
 
 
 class RunFolderError(ConfigError):
@@ -157,11 +170,10 @@ def execute(
         raise RunFolderError(f"cannot write in the run folder {run_dir}: {_why(e)}") from None
     follower = PathFollower(cfg.servo, path, SpeedModel.from_params(cfg.servo.model))
     link = console(cfg, devices, run_dir, path) if console is not None else None
-    loop = make_loop(
-        cfg, devices, follower, log,
-        commands=link.commands if link is not None else None,
-        sink=link.sink if link is not None else None,
-    )  # fmt: skip
+    if link is None:
+        loop = make_loop(cfg, devices, follower, log)
+    else:
+        loop = make_loop(cfg, devices, follower, log, commands=link.commands, sink=link.sink)
     acc = summary.RunAccumulator(path)  # fed by the tick log as it writes: bounded memory
     log.add_reader(acc)
     # A signal after the loop gave its handlers back: held until the summary is written,
@@ -301,6 +313,11 @@ def run_from_args(args) -> int:
         name=args.name,
     )
     get_path(args.path, cfg)  # refuse a bad path before anything starts
+    if cfg.run.acquire == "operator":
+        raise ConfigError(
+            "run.acquire = 'operator' needs an operator: use python -m firmware_host console "
+            "(a plain run finds the swimmer itself: run.acquire = 'auto')"
+        )
     return execute_and_report(cfg, args.path, args.out)
 
 

@@ -260,3 +260,13 @@ def test_not_zero_takes_precedence_then_an_operator_stop_then_a_fault(state, rea
     from firmware_host.exit_codes import for_run
 
     assert for_run(state, reason=reason, signal=signal) == code
+
+
+def test_run_refuses_operator_acquisition_without_a_console(tmp_path, capsys):
+    from firmware_host import cli
+
+    code = cli.main(["run", "--config", "configs/sim.toml", "--path", "O", "--out",
+                     str(tmp_path), "--set", "run.acquire=operator"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and "needs an operator" in err and len(err.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())  # nothing started

@@ -3,9 +3,9 @@ process, the page) in headless Chromium, clicked as an operator would, and check
 the run folder the loop writes (ticks.csv, events.log).
 
 One loop + server for the module, on the simulated bench in real time at 640 x 512 px (5
-px/mm). The whole-frame acquisition is set to miss (tracker.acquire_contrast above any
-blob's): the run starts ARMED with "swimmer not found", and the operator selects the
-swimmer by a click. The tests
+px/mm). The whole-frame acquisition is left to the operator (run.acquire = operator: the
+same path in the loop as a failed acquisition): the run starts ARMED with no target, and the
+operator selects the swimmer by a click. The tests
 run in file order on that one run (each sets up what it needs: re-arm, path, manual); every
 wait is for a condition, with a generous upper bound.
 """
@@ -37,9 +37,9 @@ SETS = [
     f"camera_map.px_per_mm={PX_PER_MM}",
     f"camera_map.u0_px={W / 2}",
     f"camera_map.v0_px={H / 2}",
-    # auto-acquisition fails ("swimmer not found"): the whole-frame search asks for a blob
-    # darker than any there is, so the operator has to point at the swimmer
-    "tracker.acquire_contrast=0.95",
+    # no auto-acquisition: the operator has to point at the swimmer (the loop takes the path
+    # of a failed acquisition; the tracker now finds this swimmer by itself otherwise)
+    "run.acquire=operator",
     f"tracker.body_length_px={3 * 2 * PX_PER_MM + 2 * PX_PER_MM}",  # two 3 mm blocks + joint
     f"tracker.body_width_px={2 * PX_PER_MM}",
     # The machine running these is shared (CI, other builds): the wall-clock watchdogs are
@@ -239,7 +239,7 @@ def test_page_loads_and_shows_frames_of_a_run_whose_acquisition_failed(op, stack
     op.wait_for_function("window.__consoleTest.state().framesShown >= 10")
     t = wait_tick(op, "t.state === 'ARMED' && Number.isFinite(t.true_x_mm)")
     assert t["b_gauss"] == 0 and t["i_x_amp"] == 0
-    assert "swimmer not found" in stack.events()
+    assert "acquisition left to the operator" in stack.events()
     assert "acquired swimmer" not in stack.events()
     op.wait_for_function("document.getElementById('state').textContent === 'ARMED'")
 
