@@ -160,21 +160,29 @@ class MovingShadow:
         (x, y), (vx, vy) = self.centre_mm, self.velocity_mm_s
         return self.cal.to_px(x + vx * t_s, y + vy * t_s)
 
-    def apply(self, image: np.ndarray, t_s: float, gain: float, body_bbox_px: object) -> None:
-        """RT-safe (one float ROI of 6 sigma square)."""
+    def _gaussian_roi(self, image: np.ndarray, t_s: float):
+        """(the ROI of 6 sigma square around the centre at t_s, exp(-r^2 / (2 sigma^2)) over
+        it as float32), or None when it lies outside the image. RT-safe."""
         h, w = image.shape[:2]
         cu, cv = self.centre_px_at(t_s)
         r = 3.0 * self.sigma_px
         u0, u1 = max(0, math.floor(cu - r)), min(w, math.ceil(cu + r) + 1)
         v0, v1 = max(0, math.floor(cv - r)), min(h, math.ceil(cv + r) + 1)
         if u1 <= u0 or v1 <= v0:
-            return
+            return None
         k = np.float32(-0.5 / self.sigma_px**2)
         du = np.arange(u0, u1, dtype=np.float32)[None, :] - np.float32(cu)
         dv = np.arange(v0, v1, dtype=np.float32)[:, None] - np.float32(cv)
+        return image[v0:v1, u0:u1], np.exp(k * (du * du + dv * dv))
+
+    def apply(self, image: np.ndarray, t_s: float, gain: float, body_bbox_px: object) -> None:
+        """RT-safe (one float ROI of 6 sigma square)."""
+        got = self._gaussian_roi(image, t_s)
+        if got is None:
+            return
+        roi, g = got
         # I *= 1 - depth exp(-r^2 / (2 sigma^2))
-        m = np.float32(1.0) - np.float32(self.depth) * np.exp(k * (du * du + dv * dv))
-        roi = image[v0:v1, u0:u1]
+        m = np.float32(1.0) - np.float32(self.depth) * g
         roi[...] = np.clip(roi * m + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
 
 
@@ -220,19 +228,12 @@ class Glare(MovingShadow):
 
     def apply(self, image: np.ndarray, t_s: float, gain: float, body_bbox_px: object) -> None:
         """RT-safe (one float ROI of 6 sigma square)."""
-        h, w = image.shape[:2]
-        cu, cv = self.centre_px_at(t_s)
-        r = 3.0 * self.sigma_px
-        u0, u1 = max(0, math.floor(cu - r)), min(w, math.ceil(cu + r) + 1)
-        v0, v1 = max(0, math.floor(cv - r)), min(h, math.ceil(cv + r) + 1)
-        if u1 <= u0 or v1 <= v0:
+        got = self._gaussian_roi(image, t_s)
+        if got is None:
             return
-        k = np.float32(-0.5 / self.sigma_px**2)
-        du = np.arange(u0, u1, dtype=np.float32)[None, :] - np.float32(cu)
-        dv = np.arange(v0, v1, dtype=np.float32)[:, None] - np.float32(cv)
+        roi, g = got
         # I += add gain exp(-r^2 / (2 sigma^2)), clipped at 255
-        a = np.float32(self.add_gray * gain) * np.exp(k * (du * du + dv * dv))
-        roi = image[v0:v1, u0:u1]
+        a = np.float32(self.add_gray * gain) * g
         roi[...] = np.clip(roi + a + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
 
 
