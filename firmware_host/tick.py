@@ -240,7 +240,9 @@ class Tick:
         fault = None
         if driving:
             fault = lost or self.wd.pose(pose)
-            if fault is None and self.mode == PATH:
+            # progress is judged while a path is being followed; a console run whose path is
+            # done waits at B = 0 for the next one, and a drifting swimmer is no fault then
+            if fault is None and self.mode == PATH and not self.done:
                 fault = self.wd.progress(deadline_ns, rec[_I["s_mm"]])
         if fault is None and self.safety.state is State.RUNNING:  # ARMED / SAFE: at zero
             fault = self.wd.running_time(self.clock.now_ns() - deadline_ns)

@@ -246,3 +246,25 @@ def test_select_point_grows_a_box_around_the_click_and_tracks_from_there(
                    col(result, "meas_y_mm") - col(result, "true_y_mm"))  # fmt: skip
     assert np.nanmax(err[11:]) < 1.0
     assert (col(result, "state")[11:150] == ST["RUNNING"]).all()
+
+
+def test_a_done_path_waits_at_zero_field_without_a_no_progress_trip(tmp_path):
+    """A console run whose path is done stays RUNNING at B = 0 for the next path: the swimmer
+    drifting then is not 'no progress' (the watchdog judges progress only while following).
+    Found in the console benchmark: path O done at s = 124.67 mm, SAFE 60 s later."""
+    x0, y0, th0 = 20.0, 0.0, math.pi / 2
+    pts = np.array([[x0, y0], [x0 + 6 * math.cos(th0), y0 + 6 * math.sin(th0)]])
+    script = Script({0: cmd(1, Kind.SET_PATH, points_mm=pts), 1: cmd(2, Kind.START)})
+    rig = make_rig(
+        tmp_path,
+        ["run.duration_s=6", "safety.progress_timeout_s=0.5", "sim.disturbance.drift_mm_s=0.4"],
+        commands=script,
+    )
+    result = run(rig)
+    done = np.flatnonzero(col(result, "phase") == PH["done"])
+    assert done.size > 0 and done[0] < 0.5 * result.ticks.n  # done early, then waited
+    # seconds at zero field after the path's end, far beyond the progress timeout
+    t_ns = col(result, "t_ns")
+    assert (t_ns[-1] - t_ns[done[0]]) / 1e9 > 2.0
+    assert result.state is State.STOPPED, result.reason  # the duration ended it, not a fault
+    assert (col(result, "b_gauss")[done] == 0.0).all()
