@@ -121,7 +121,7 @@ class ClosedLoop:
         self.safety = Safety(devices.coils, log.event)
         self.wd = Watchdog(safety_params)
         self.period_ns = round(1e9 / run_params.rate_hz)
-        self.records = TickLog(log, int(run_params.duration_s * 1e9 / self.period_ns) + 2)
+        self.records = TickLog(log)  # a fixed ring, whatever the duration
         self.tick = Tick(
             clock=devices.clock,
             camera=devices.camera,

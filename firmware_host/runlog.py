@@ -193,7 +193,6 @@ class RunLog:
         self._now_ns = now_ns
         self._open = opener or _open_raw
         self._files: dict[str, _File] = {}
-        self._written: dict[str, int] = {}  # rows per table file
         self._readers: list[Callable[[np.ndarray], None]] = []
         self.rows_written = 0  # records on disk (whole rows in every table)
         self.write_error: LogWriteError | None = None
@@ -274,26 +273,6 @@ class RunLog:
             self._files[name].good += len(data)
         self.rows_written += len(rows)
 
-    def write_rows(self, filename: str, names: tuple[str, ...], rows: np.ndarray) -> None:
-        """Append rows (columns `names`) to one CSV table as whole rows; the header on first
-        use. Raises LogWriteError once, on the first failure."""
-        if self.write_error is not None:
-            return
-        try:
-            if filename not in self._files:
-                self._ensure(filename, header(names))
-            data = format_rows(names, np.asarray(rows, dtype=np.float64).reshape(-1, len(names)))
-            self._files[filename].write(data)
-        except OSError as e:
-            self._fail(e, filename, (filename,))
-            raise self._raise_once() from None
-        self._files[filename].good += len(data)
-        self._written[filename] += len(rows)
-
-    def flush_table(self, filename: str, table: TickTable) -> None:
-        start = self._written.get(filename, 0)
-        self.write_rows(filename, table.columns, table.data[start : table.n])
-
     def _ensure(self, name: str, head: bytes | None = None) -> None:
         if name in self._files:
             return
@@ -305,12 +284,11 @@ class RunLog:
             }[name]
         file = _File(self._open(self.dir / name), self.dir / name)
         self._files[name] = file
-        self._written[name] = 0
         file.write(head)
         file.good = len(head)
 
     def _fail(self, e: OSError, name: str, names: tuple[str, ...]) -> None:
-        rows = self._written.get(name, 0) if names == (name,) else self.rows_written
+        rows = self.rows_written
         self.write_error = LogWriteError(
             f"{_reason(e)} writing {self.dir / name} after {rows} rows; the tables end on "
             "that whole row and are no longer written"

@@ -113,9 +113,7 @@ class TickLog:
     After the run, col(name) is a view of the ring while the run fits in it, else a column
     of records.npy through a read-only memmap (paged in by the OS, not loaded)."""
 
-    def __init__(self, run_log, rows_hint: int = 1024, *, ring_rows: int = RING_ROWS) -> None:
-        # rows_hint: kept for the interface; the ring is RING_ROWS whatever the run's length
-        del rows_hint
+    def __init__(self, run_log, *, ring_rows: int = RING_ROWS) -> None:
         self._run_log = run_log  # firmware_host.runlog.RunLog: owns the files
         self._ring = np.full((max(16, ring_rows), N_FIELDS), np.nan)
         self._r = len(self._ring)
@@ -189,9 +187,8 @@ class TickLog:
         failure is in the RunLog's write_error."""
         try:
             self._write_to(self.n, headers=True)
-        except Exception as e:  # LogWriteError: kept by the RunLog, teardown goes on
+        except Exception:  # LogWriteError: kept by the RunLog, teardown goes on
             self._error = None
-            del e
         self._closed = True
 
     def _write_to(self, end: int, headers: bool = False) -> None:

@@ -183,3 +183,29 @@ class FaultyCoils:
 
     def close(self) -> None:
         self.coils.close()
+
+
+def inject(
+    bench,
+    camera: Camera,
+    coils: CoilDriver,
+    cam_kind: str,
+    cam_kw: dict,
+    *,
+    coil_fail: bool,
+    after_start_ns: int,
+) -> tuple[Trigger, FaultyCamera, FaultyCoils]:
+    """The simulated bench's camera and coils wrapped with one injected fault, both armed by
+    one Trigger `after_start_ns` after the loop first drives the coils. cam_kind is one of
+    CAMERA_FAULTS (cam_kw: its parameters); "blank" and "push"/"hold" take what they need
+    from the bench (its empty scene, its swimmer). coil_fail: the coils' write fails too."""
+    if cam_kind not in CAMERA_FAULTS:
+        raise ValueError(f"unknown camera fault {cam_kind!r}; known: {', '.join(CAMERA_FAULTS)}")
+    trigger = Trigger(bench.clock, after_start_ns=after_start_ns)
+    args = dict(cam_kw)
+    if cam_kind == "blank":
+        args["blank_image"] = bench.renderer.scene.background_u8
+    if cam_kind in ("push", "hold"):
+        args["swimmer"] = bench.swimmer
+    faulty_camera = FaultyCamera(camera, trigger, cam_kind, **args)
+    return trigger, faulty_camera, FaultyCoils(coils, trigger, fail=coil_fail)

@@ -48,7 +48,7 @@ from pathlib import Path
 from firmware_host import exit_codes, session
 from firmware_host.exit_codes import ExitCode
 from hal import SinusoidSet, ZeroReport
-from sim_hal.faults import FaultyCamera, FaultyCoils, Trigger
+from sim_hal.faults import inject
 from tracker import PoseEstimator
 
 START_NS = 200_000_000  # a fault begins this long after the first coil write
@@ -180,17 +180,12 @@ def sim_fault(name: str, config: str, out: Path) -> Row:
 
     def build(c, start):
         dev = real_build(c, start)
-        bench = dev.truth.__self__
-        trig = Trigger(dev.clock, after_start_ns=START_NS)
-        args = dict(kw)
-        if cam_kind == "blank":
-            args["blank_image"] = bench.renderer.scene.background_u8
-        if cam_kind in ("push", "hold"):
-            args["swimmer"] = bench.swimmer
-        made["camera"] = dev.camera = FaultyCamera(dev.camera, trig, cam_kind, **args)
-        made["faulty"] = FaultyCoils(dev.coils, trig, fail=name == "coil error")
-        made["coils"] = dev.coils = ReportingCoils(made["faulty"])
-        made["trigger"] = trig
+        trig, dev.camera, faulty = inject(
+            dev.truth.__self__, dev.camera, dev.coils, cam_kind, kw,
+            coil_fail=name == "coil error", after_start_ns=START_NS,
+        )  # fmt: skip
+        made["camera"], made["faulty"], made["trigger"] = dev.camera, faulty, trig
+        made["coils"] = dev.coils = ReportingCoils(faulty)
         return dev
 
     class Exploding(PoseEstimator):

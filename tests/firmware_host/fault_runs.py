@@ -19,7 +19,7 @@ import numpy as np
 
 from firmware_host import session
 from firmware_host.runlog import STATE_NAMES
-from sim_hal.faults import CAMERA_FAULTS, FaultyCamera, FaultyCoils, Trigger
+from sim_hal.faults import FaultyCamera, FaultyCoils, inject
 from tracker import PoseEstimator
 
 CONFIG = "configs/sim.toml"
@@ -111,15 +111,11 @@ def run_with_fault(out: Path, monkeypatch, kind: str, *, realtime: bool) -> Faul
     def build(c, start):
         dev = real_build(c, start)
         bench = dev.truth.__self__
-        trig = Trigger(dev.clock, after_start_ns=START_NS)
-        args = dict(kw)
-        if cam_kind == "blank":
-            args["blank_image"] = bench.renderer.scene.background_u8
-        if cam_kind in ("push", "hold"):
-            args["swimmer"] = bench.swimmer
-        assert cam_kind in CAMERA_FAULTS
-        made["camera"] = dev.camera = FaultyCamera(dev.camera, trig, cam_kind, **args)
-        made["coils"] = dev.coils = FaultyCoils(dev.coils, trig, fail=kind == "coil error")
+        trig, dev.camera, dev.coils = inject(
+            bench, dev.camera, dev.coils, cam_kind, kw,
+            coil_fail=kind == "coil error", after_start_ns=START_NS,
+        )  # fmt: skip
+        made["camera"], made["coils"] = dev.camera, dev.coils
         made["bench"], made["trigger"] = bench, trig
         return dev
 

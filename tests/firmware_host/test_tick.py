@@ -83,7 +83,7 @@ def _tick():
     wd.start(clock.now_ns())
     est = PoseEstimator()
     est.reset(6.0, -3.0, 0.2, clock.now_ns() - 10 * MS)
-    log = TickLog(_NoFile(), 4)
+    log = TickLog(_NoFile())
     servo = _Servo()
     tick = Tick(
         clock=clock, camera=_Camera(clock), tracker=_Tracker(), estimator=est, servo=servo,

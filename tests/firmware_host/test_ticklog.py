@@ -28,7 +28,7 @@ def fill(tl: TickLog, rows: np.ndarray, spill_every: int | None = 32) -> None:
 def test_the_ring_does_not_grow_and_every_row_reaches_the_disk_in_order(tmp_path):
     rows = records(3000)
     log = RunLog(tmp_path, lambda: 0)
-    tl = TickLog(log, rows_hint=10**8, ring_rows=256)  # the hint no longer allocates
+    tl = TickLog(log, ring_rows=256)
     ring = tl._ring
     fill(tl, rows)
     assert tl._ring is ring and ring.shape == (256, N_FIELDS)
