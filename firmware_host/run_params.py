@@ -39,6 +39,14 @@ class RunParams:
         120.0, "s", 0.01, 36000.0, "longest run (ends earlier at the path end)"
     )
     realtime: bool = param(False, "-", doc="pace the simulated bench on the wall clock")
+    path_scale: str = param(
+        "fit",
+        "-",
+        doc="an SVG path file's size (--path-scale): fit = its larger side 40 mm; mm = the "
+        "drawing's own size (its width/height units, else one user unit = 1 mm), refused if "
+        "it leaves the dish; both centred on the dish (a CSV is always in mm)",
+        choices=("fit", "mm"),
+    )
     sim_camera_process: bool = param(
         True, "-", doc="realtime sim bench: render frames in their own process, like a camera"
     )

@@ -55,7 +55,7 @@ def resolve_config(
 
 def get_path(name: str, cfg: BenchConfig):
     try:
-        p = make_path(name)
+        p = make_path(name, scale=cfg.run.path_scale, max_radius_mm=cfg.safety.region_radius_mm)
         p.check_inside(cfg.safety.region_radius_mm)
     except ValueError as e:
         raise ConfigError(str(e)) from None
@@ -298,7 +298,9 @@ def _stop_why(run_dir: Path) -> str | None:
 def run_from_args(args) -> int:
     """`run`: the whole run from the command line; returns its exit code
     (firmware_host.exit_codes) after printing the summary and the final line."""
-    sets = list(args.set)
+    from firmware_host.run_options import overrides
+
+    sets = list(args.set) + overrides(args)  # --path-scale
     if args.calibration:
         from firmware_host.calibration import calibration_overrides, read_calibration
 

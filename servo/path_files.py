@@ -5,31 +5,37 @@ image, origin at the dish centre), used as they are. An optional header line (`x
 blank lines and `#` comments are skipped. If the last point repeats the first, the path is
 closed (one lap). Two equal consecutive points are refused (a zero-length segment).
 
-SVG (`*.svg`): every `<path d="...">` of the drawing in document order (element and group
-`transform`s applied; `<defs>`, `<clipPath>`, `<mask>`, `<symbol>`, `<marker>` and
-`<pattern>` content ignored). Subpaths are swum in order, joined by straight lines (the
-swimmer cannot lift a pen); a drawing that is one subpath ending in `Z` is a closed path.
-SVG's y axis points down, like the image, so a letter reads the right way round in the
-camera image. Scale rule (`scale=`):
-    "fit" (the default, and what make_path("file.svg") uses): the drawing's bounding box is
-          scaled uniformly so that its larger side is `size_mm` (40 mm, the size of the
-          paper's "N"), and centred on the dish centre;
-    "mm": one SVG user unit is one millimetre; the bounding box is centred on the dish.
+SVG (`*.svg`): every shape the drawing draws (servo.svg_drawing: `<path>`, `<rect>`,
+`<circle>`, `<ellipse>`, `<line>`, `<polyline>`, `<polygon>`, `<use>`; transforms, viewBox and
+physical width/height applied). Several shapes, or several subpaths of one `<path>`, are swum
+one after the other in document order (the order a drawing program stacks them), each from
+its own start and in its own direction, joined by straight swims from one's end to the next
+one's start (the swimmer cannot lift a pen); a closed shape is swum once round. A drawing
+that is one closed shape (a circle, a rect, a path ending in `Z`) is a closed path. SVG's y
+axis points down, like the image, so a letter reads the right way round in the camera image.
+Scale rule (`scale=`, the config's run.path_scale, `--path-scale`):
+    "fit" (the default): the drawing's bounding box is scaled uniformly so that its larger
+          side is `size_mm` (40 mm, the size of the paper's "N"), and centred on the dish;
+    "mm": the drawing's own size: its width/height units when the root `<svg>` gives them
+          (width="50mm" viewBox="0 0 100 100": a user unit is 0.5 mm), else one user unit is
+          one millimetre; the bounding box is centred on the dish. With max_radius_mm, a
+          drawing that then leaves the dish is refused saying how large it is.
 Curves are flattened into segments of at most FLATTEN_STEP_MM. A command that draws
-nothing (zero length) is refused with its subpath and piece number.
+nothing (zero length) is refused with its element and piece number. A file that draws no
+line (only `<text>` or an `<image>`) is refused with a hint.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import xml.etree.ElementTree as ET
 from pathlib import Path as FsPath
 
 import numpy as np
 
 from servo.paths import Path
-from servo.svg_path import SubPath, parse_d, parse_transform
+from servo.svg_drawing import MAX_COORD, Drawing, read_svg
+from servo.svg_path import SubPath
 
 DEFAULT_SVG_SIZE_MM = 40.0
 FLATTEN_STEP_MM = 0.25
@@ -37,15 +43,7 @@ FLATTEN_STEP_MM = 0.25
 # file that flattens to more is refused before its points are made (a 490 kB SVG once made
 # 1.77 GB of them).
 MAX_PATH_POINTS = 200_000
-# |coordinate| beyond this (user units or mm) is no drawing: 1e300 makes zero-length pieces
-# out of real ones (1e300 + 1 == 1e300) and 1e999 reads as inf.
-MAX_COORD = 1e9
 SVG_SCALES = ("fit", "mm")
-_SKIP = {"defs", "clipPath", "mask", "symbol", "marker", "pattern", "metadata"}
-
-
-def _local(tag: str) -> str:
-    return tag.rsplit("}", 1)[-1]
 
 
 def _read_text(file: FsPath) -> str:
@@ -111,50 +109,6 @@ def _is_number(text: str) -> bool:
 # -- SVG ------------------------------------------------------------------------------------
 
 
-def _collect(root: ET.Element, m0: np.ndarray, out: list[SubPath]) -> None:
-    """Every <path> under root in document order, its transforms applied. A walk with its
-    own stack, not recursion: a file may nest groups thousands deep."""
-    stack: list[tuple[ET.Element, np.ndarray]] = [(root, m0)]
-    n_pieces = 0
-    while stack:
-        node, m = stack.pop()
-        tag = _local(node.tag)
-        if tag in _SKIP:
-            continue
-        m = m @ parse_transform(node.get("transform"))
-        if tag == "path" and node.get("d"):
-            ident = node.get("id")
-            where = f"<path id={ident!r}>" if ident else "<path>"
-            try:
-                raw = parse_d(node.get("d", ""))
-            except ValueError as e:
-                raise ValueError(f"{where}: {e}") from None
-            for sp in raw:  # as written (inf would make NaN in the transform) ...
-                _check_coords(sp, where)
-            subs = [sp.transformed(m) for sp in raw]
-            for sp in subs:  # ... and where the transforms put it
-                _check_coords(sp, where)
-                n_pieces += 1 + len(sp.pieces)
-            if n_pieces > MAX_PATH_POINTS:
-                raise ValueError(
-                    f"more than {MAX_PATH_POINTS} path pieces (the most a path may have)"
-                )
-            out += subs
-        stack.extend((child, m) for child in reversed(node))
-
-
-def _check_coords(sp: SubPath, where: str) -> None:
-    """Every point finite and within +-MAX_COORD (after transforms), or a readable error."""
-    for pc in [("M", sp.start), *sp.pieces]:
-        for x, y in pc[1:]:
-            if not (abs(x) <= MAX_COORD and abs(y) <= MAX_COORD):  # NaN fails too
-                v = x if not abs(x) <= MAX_COORD else y
-                raise ValueError(
-                    f"{where}: coordinate {v:g} is beyond +-{MAX_COORD:g} user units "
-                    "(not a drawing)"
-                )
-
-
 def _bezier(p0, c1, c2, p1, n: int, endpoint: bool = True) -> np.ndarray:
     """n + 1 points of a cubic Bezier at t = 0 .. 1 (without t = 0)."""
     t = np.linspace(0.0, 1.0, n + 1)[1:, None]
@@ -164,18 +118,20 @@ def _bezier(p0, c1, c2, p1, n: int, endpoint: bool = True) -> np.ndarray:
     return u**3 * a + 3.0 * u * u * t * b + 3.0 * u * t * t * c + t**3 * d
 
 
-def _flatten(subs: list[SubPath], step: float | None, k: float = 1.0) -> list[np.ndarray]:
-    """Each subpath as an (M, 2) polyline. step None: a coarse 16 points per curve (for the
-    bounding box); else curves in pieces of at most `step` after scaling by k."""
+def _flatten(
+    subs: list[tuple[str, SubPath]], step: float | None, k: float = 1.0
+) -> list[np.ndarray]:
+    """Each (where, subpath) as an (M, 2) polyline. step None: a coarse 16 points per curve
+    (for the bounding box); else curves in pieces of at most `step` after scaling by k."""
     out = []
     total = 0
-    for si, s in enumerate(subs, start=1):
+    for where, s in subs:
         pts = [np.asarray([s.start], dtype=float)]
         cur = s.start
         for pi, pc in enumerate(s.pieces, start=1):
             if all(p == cur for p in pc[1:]):
                 raise ValueError(
-                    f"subpath {si}, piece {pi} ({pc[0]}) has zero length at "
+                    f"{where}, piece {pi} ({pc[0]}) has zero length at "
                     f"({cur[0]:g}, {cur[1]:g}) (user units)"
                 )
             if pc[0] == "L":
@@ -196,28 +152,38 @@ def _flatten(subs: list[SubPath], step: float | None, k: float = 1.0) -> list[np
     return out
 
 
+def _labelled(drawing: Drawing) -> list[tuple[str, SubPath]]:
+    """Every subpath with where it is drawn ("<rect id='a'>", "<path>, subpath 2")."""
+    out = []
+    for shape in drawing.shapes:
+        many = len(shape.subpaths) > 1
+        for i, sp in enumerate(shape.subpaths, start=1):
+            out.append((f"{shape.where}, subpath {i}" if many else shape.where, sp))
+    n = sum(1 + len(sp.pieces) for _, sp in out)
+    if n > MAX_PATH_POINTS:
+        raise ValueError(f"more than {MAX_PATH_POINTS} path pieces (the most a path may have)")
+    return out
+
+
 def load_svg_path(
     file: str | os.PathLike,
     *,
     scale: str = "fit",
     size_mm: float = DEFAULT_SVG_SIZE_MM,
     name: str | None = None,
+    max_radius_mm: float | None = None,
 ) -> Path:
-    """A path from the `<path>` elements of an SVG file (scale rule: module docstring)."""
+    """A path from the shapes of an SVG file (scale rule: module docstring). With
+    max_radius_mm, a drawing that leaves the dish (radius from its centre) is refused."""
     f = FsPath(file)
     if scale not in SVG_SCALES:
         raise ValueError(f"SVG scale {scale!r}: expected one of {', '.join(SVG_SCALES)}")
     if not (math.isfinite(size_mm) and size_mm > 0.0):
         raise ValueError(f"SVG size_mm = {size_mm!r} must be > 0")
+    text = _read_text(f)
     try:
-        root = ET.fromstring(_read_text(f))
-    except ET.ParseError as e:
-        raise ValueError(f"{f}: not a readable SVG ({e})") from None
-    subs: list[SubPath] = []
-    try:
-        _collect(root, np.eye(3), subs)
-        if not subs:
-            raise ValueError("no <path> element with a drawing in its d attribute")
+        drawing = read_svg(text)
+        subs = _labelled(drawing)
         coarse = np.vstack(_flatten(subs, None))
         lo, hi = coarse.min(axis=0), coarse.max(axis=0)
         extent = float((hi - lo).max())
@@ -230,24 +196,53 @@ def load_svg_path(
     lo, hi = fine.min(axis=0), fine.max(axis=0)
     k = size_mm / float((hi - lo).max()) if scale == "fit" else 1.0
     centre = 0.5 * (lo + hi)
-    # world = k * (user - bbox centre): the drawing centred on the dish
+    # world = k * (drawing - bbox centre): the drawing centred on the dish
     polys = [k * (p - centre) for p in polys]
+    if max_radius_mm is not None:
+        _check_in_dish(f, polys, scale, drawing.unit, k * (hi - lo), max_radius_mm)
     joined = [polys[0]]
     for p in polys[1:]:
         # the next subpath is reached by a straight swim; a shared end point is not repeated
         joined.append(p[1:] if np.array_equal(p[0], joined[-1][-1]) else p)
     pts = np.vstack(joined)
-    closed = len(subs) == 1 and subs[0].closed
+    closed = len(subs) == 1 and subs[0][1].closed
     return Path(pts, closed, name or f.stem)
 
 
-def load_path(file: str | os.PathLike, **svg_options) -> Path:
-    """A path from a .csv or .svg file (by its suffix); svg_options go to load_svg_path."""
+def _check_in_dish(f, polys, scale: str, unit: str, size, max_radius_mm: float) -> None:
+    """Refuse a drawing that leaves the dish once scaled and centred, saying how big it is
+    and what to do about it."""
+    r = max(float(np.hypot(p[:, 0], p[:, 1]).max()) for p in polys)
+    if r <= max_radius_mm:
+        return
+    w, h = float(size[0]), float(size[1])
+    if scale == "mm":
+        what = "from its width/height" if unit == "mm" else "one user unit taken as 1 mm"
+        hint = "use scale fit (--path-scale fit) or draw it smaller"
+        head = f"at scale mm ({what}) the drawing is {w:.1f} x {h:.1f} mm"
+    else:
+        hint = f"the dish is too small for a {max(w, h):.0f} mm drawing"
+        head = f"scaled to fit, the drawing is {w:.1f} x {h:.1f} mm"
+    raise ValueError(
+        f"{f}: {head} and leaves the dish: a point is {r:.1f} mm from the dish centre, beyond "
+        f"safety.region_radius_mm {max_radius_mm:g} mm; {hint}"
+    )
+
+
+def load_path(
+    file: str | os.PathLike, *, scale: str = "fit", max_radius_mm: float | None = None
+) -> Path:
+    """A path from a .csv or .svg file (by its suffix). `scale` sizes an SVG (module
+    docstring; a CSV is in world mm as it is); with max_radius_mm, a path that leaves the
+    dish is refused."""
     suffix = FsPath(file).suffix.lower()
     if suffix == ".csv":
-        if svg_options:
-            raise ValueError(f"{file}: options {sorted(svg_options)} apply to SVG files only")
-        return load_csv_path(file)
+        if scale not in SVG_SCALES:
+            raise ValueError(f"path scale {scale!r}: expected one of {', '.join(SVG_SCALES)}")
+        p = load_csv_path(file)
+        if max_radius_mm is not None:
+            p.check_inside(max_radius_mm)
+        return p
     if suffix == ".svg":
-        return load_svg_path(file, **svg_options)
+        return load_svg_path(file, scale=scale, max_radius_mm=max_radius_mm)
     raise ValueError(f"path file {file}: expected a .csv or .svg file")

@@ -77,12 +77,15 @@ KNOWN_PATHS: tuple[str, ...] = tuple(_FACTORIES)
 PATH_FILE_SUFFIXES = (".csv", ".svg")
 
 
-def make_path(name: str | os.PathLike) -> Path:
+def make_path(
+    name: str | os.PathLike, *, scale: str = "fit", max_radius_mm: float | None = None
+) -> Path:
     """A named figure (module docstring) or a user path from a .csv / .svg file
-    (servo.path_files; an SVG is fitted into 40 mm, centred on the dish)."""
+    (servo.path_files: an SVG is fitted into 40 mm, or at scale "mm" its own size, centred
+    on the dish; with max_radius_mm a file's path that leaves the dish is refused)."""
     if isinstance(name, str) and name in _FACTORIES:
         return _FACTORIES[name]()
     if isinstance(name, str | os.PathLike) and os.fspath(name).lower().endswith(PATH_FILE_SUFFIXES):
-        return load_path(name)
+        return load_path(name, scale=scale, max_radius_mm=max_radius_mm)
     known = ", ".join(repr(k) for k in KNOWN_PATHS)
     raise ValueError(f"unknown path {name!r}; known paths: {known}, or a .csv or .svg file")

@@ -18,7 +18,8 @@ ALLOWED = {
     "hal": {"hal", "numpy"},
     "sim_hal": {"sim_hal", "hal", "numpy", "cv2"},
     "tracker": {"tracker", "hal", "numpy", "cv2", "filterpy"},
-    "servo": {"servo", "hal", "numpy"},
+    # svgelements: servo.svg_drawing reads path files drawn in SVG (pure Python, no deps)
+    "servo": {"servo", "hal", "numpy", "svgelements"},
 }
 
 

@@ -172,11 +172,12 @@ def run_from_args(args) -> int:
     """The console run: the loop in this process, the server in its own; the same run, run
     folder, summary and exit code as `firmware_host run` (session.execute_and_report)."""
     from firmware_host.config import ConfigError
+    from firmware_host.run_options import overrides
     from firmware_host.session import execute_and_report, get_path, resolve_config
 
     cfg = resolve_config(
         args.config,
-        list(args.set),
+        list(args.set) + overrides(args),
         duration=args.duration if args.duration is not None else DEFAULT_DURATION_S,
         realtime=True,  # the operator watches: the simulated bench keeps wall-clock time
         name=args.name,

@@ -24,3 +24,6 @@ def add_arguments(p) -> None:
         metavar="SECTION.KEY=VALUE",
         help="override a config key (repeatable)",
     )
+    from firmware_host.run_options import add_path_scale
+
+    add_path_scale(p)  # --path-scale: the first path's and the uploads' SVG size

@@ -42,6 +42,7 @@ class Limits:
     heartbeat_ms: float = 300.0
     rate_hz: float = 100.0
     paths: tuple[str, ...] = PATH_NAMES
+    path_scale: str = "fit"  # run.path_scale: how an uploaded SVG is sized
     camera_map: dict = field(default_factory=lambda: asdict(CameraCalibration()))
 
     @classmethod
@@ -59,6 +60,7 @@ class Limits:
             region_radius_mm=cfg.safety.region_radius_mm,
             heartbeat_ms=getattr(cfg.run, "console_heartbeat_ms", heartbeat_ms),
             rate_hz=cfg.run.rate_hz,
+            path_scale=cfg.run.path_scale,
             camera_map=asdict(cfg.camera_map),
         )
 
@@ -146,7 +148,7 @@ def _uploaded_mm(lim: Limits, name: str, text: object) -> np.ndarray:
         f = FsPath(d) / f"upload{suffix}"
         f.write_text(text, encoding="utf-8")
         try:
-            path = load_path(f)
+            path = load_path(f, scale=lim.path_scale, max_radius_mm=lim.region_radius_mm)
         except ValueError as e:
             raise Invalid(f"SET_PATH: {name[:60]}: {str(e).replace(str(f), name[:60])}") from None
     mm = np.asarray(path.points_mm, dtype=np.float64)

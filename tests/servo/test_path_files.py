@@ -106,9 +106,10 @@ def test_svg_subpaths_are_joined_in_order_and_defs_are_ignored(tmp_path):
 @pytest.mark.parametrize(
     ("body", "match"),
     [
-        ('<path d="M 0 0 L 10 0 L 10 0 L 20 5"/>', r"subpath 1, piece 2 \(L\) has zero length"),
+        ('<path d="M 0 0 L 10 0 L 10 0 L 20 5"/>', r"<path>, piece 2 \(L\) has zero length"),
+        ('<path d="M 0 0 L 9 0 M 0 5 L 9 5 L 9 5"/>', r"<path>, subpath 2, piece 2 \(L\) has zero"),
         ('<path id="a" d="M 0 0 L 10"/>', r"<path id='a'>: SVG path: command 2"),
-        ("<rect width='1' height='1'/>", "no <path> element"),
+        ("<text>N</text>", "nothing to follow"),
         ('<path d="M 5 5 L 5 5"/>', "zero length"),
     ],
 )
@@ -137,11 +138,13 @@ def _nested_svg(depth: int) -> str:
     )
 
 
-def test_an_svg_nested_3000_groups_deep_is_read_without_recursion(tmp_path):
+def test_an_svg_nested_3000_groups_deep_is_refused_readably_without_recursion(tmp_path):
     f = tmp_path / "deep.svg"
     f.write_text(_nested_svg(3000))
-    p = load_svg_path(f)
-    assert p.length_mm > 40.0  # the 10 x 10 corner scaled to 40 mm: two 40 mm legs
+    with pytest.raises(ValueError, match="deep.svg: elements nested more than 100 deep"):
+        load_svg_path(f)
+    f.write_text(_nested_svg(50))  # a drawing program's nesting is read
+    assert load_svg_path(f).length_mm > 40.0  # the 10 x 10 corner scaled to 40 mm
 
 
 @pytest.mark.parametrize("point", ["1e300,0", "0,-1e999"])
