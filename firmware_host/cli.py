@@ -3,7 +3,7 @@
     run     --config FILE --path NAME --out DIR [--duration S] [--seed N] [--realtime]
             [--calibration FILE] [--set section.key=value ...] [--path-scale fit|mm]
     doctor  --config FILE       check every configured device and driver, in plain words
-    params  [--config FILE]     every config key with its default, unit and range
+    params  [--config FILE] [--json]   every config key with its default, unit and range
     console --config FILE [--port 8080] [--host H]   the loop and the operator console
 
 Exit codes (firmware_host.exit_codes, the same table for every command and tool):
@@ -60,7 +60,10 @@ def _parser() -> argparse.ArgumentParser:
     dp = sub.add_parser("doctor", help="check every configured device and driver")
     dp.add_argument("--config", required=True, help="TOML config file (configs/bench.toml)")
     pp = sub.add_parser("params", help="list every config key with unit, default and range")
-    pp.add_argument("--config", help="also validate this file")
+    pp.add_argument("--config", help="also validate this file (with --json: its values too)")
+    pp.add_argument(
+        "--json", action="store_true", help="every key as JSON: type, unit, default, range, doc"
+    )
     from firmware_host.console.options import add_arguments as console_arguments
 
     console_arguments(sub.add_parser("console", help="the loop and the operator console"))
@@ -74,9 +77,14 @@ def main(argv: list[str] | None = None) -> int:
             from firmware_host import config
             from firmware_host.bench_config import BenchConfig
 
-            if args.config:
-                config.load(BenchConfig, args.config)
-            print("\n".join(config.describe(BenchConfig)))
+            cfg = config.load(BenchConfig, args.config) if args.config else None
+            if args.json:
+                import json
+
+                keys = config.describe_json(BenchConfig, cfg)
+                print(json.dumps({"keys": keys}, indent=1, allow_nan=False))
+            else:
+                print("\n".join(config.describe(BenchConfig)))
             return int(EXIT_OK)
         if args.cmd == "doctor":
             from firmware_host.doctor import doctor

@@ -30,15 +30,25 @@ def _is_section(f: dataclasses.Field) -> bool:
     return bool(f.metadata.get("section"))
 
 
+# Units that say "no unit": "-" (a count, a flag, a name) and "1" (a ratio), shown blank.
+DIMENSIONLESS = ("-", "1", "")
+
+
+def unit_of(f: dataclasses.Field) -> str | None:
+    """The key's unit as shown to a user: None for a dimensionless key."""
+    unit = f.metadata.get("unit", "")
+    return None if unit in DIMENSIONLESS else unit
+
+
 def _allowed(f: dataclasses.Field, typ: Any) -> str:
     m = f.metadata
     if m.get("choices"):
         return "one of " + ", ".join(repr(c) for c in m["choices"])
-    lo, hi, unit = m.get("lo"), m.get("hi"), m.get("unit", "")
+    lo, hi, unit = m.get("lo"), m.get("hi"), unit_of(f)
     rng = f"{typ.__name__}"
     if lo is not None or hi is not None:
         rng += f" in [{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
-    return rng + (f" {unit}" if unit and unit != "-" else "")
+    return rng + (f" {unit}" if unit else "")
 
 
 def _coerce(key: str, value: Any, f: dataclasses.Field, typ: Any) -> Any:
@@ -213,7 +223,7 @@ def dump_toml(obj: Any) -> str:
             lines.append(f"\n[{prefix}]")
         for f in scalars:
             v = getattr(node, f.name)
-            unit = f.metadata.get("unit", "")
+            unit = unit_of(f)
             lines.append(f"{f.name} = {_toml_value(v)}" + (f"  # {unit}" if unit else ""))
         for f in sections:
             emit(getattr(node, f.name), f"{prefix}.{f.name}" if prefix else f.name)
@@ -246,4 +256,35 @@ def describe(cls: type, prefix: str = "") -> list[str]:
             f"{key} = {_toml_value(default)}  ({_allowed(f, types[f.name])})  "
             f"{f.metadata.get('doc', '')}".rstrip()
         )
+    return out
+
+
+def describe_json(cls: type, values: Any = None, prefix: str = "") -> list[dict[str, Any]]:
+    """Every key as a dict for other tools (`firmware_host params --json`; the console and
+    other tools build forms from it): key, section, type (bool, int, float, str), unit (None
+    when dimensionless), default, min, max (None: unbounded), choices (None: any), doc, and
+    with `values` (a validated config) the key's value there."""
+    out: list[dict[str, Any]] = []
+    types = _field_types(cls)
+    for f in dataclasses.fields(cls):
+        key = prefix + f.name
+        if _is_section(f):
+            sub = getattr(values, f.name) if values is not None else None
+            out += describe_json(types[f.name], sub, key + ".")
+            continue
+        m = f.metadata
+        item: dict[str, Any] = {
+            "key": key,
+            "section": prefix.rstrip("."),
+            "type": types[f.name].__name__,
+            "unit": unit_of(f),
+            "default": f.default,
+            "min": m.get("lo"),
+            "max": m.get("hi"),
+            "choices": list(m["choices"]) if m.get("choices") else None,
+            "doc": m.get("doc", ""),
+        }
+        if values is not None:
+            item["value"] = getattr(values, f.name)
+        out.append(item)
     return out
