@@ -2,6 +2,7 @@
 
     run     --config FILE --path NAME --out DIR [--duration S] [--seed N] [--realtime]
             [--calibration FILE] [--set section.key=value ...] [--path-scale fit|mm]
+            [--format csv|parquet|both] [--quiet]
     doctor  --config FILE       check every configured device and driver, in plain words
     params  [--config FILE] [--json]   every config key with its default, unit and range
     console --config FILE [--port 8080] [--host H]   the loop and the operator console
@@ -56,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     from firmware_host import run_options
 
-    run_options.add_run_arguments(r)  # --path-scale
+    run_options.add_run_arguments(r)  # --path-scale, --format, --quiet
     dp = sub.add_parser("doctor", help="check every configured device and driver")
     dp.add_argument("--config", required=True, help="TOML config file (configs/bench.toml)")
     pp = sub.add_parser("params", help="list every config key with unit, default and range")

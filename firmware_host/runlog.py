@@ -1,5 +1,7 @@
 """The run folder of DESIGN.md: runs/<UTC stamp>-<name>/ with config.toml, ticks.csv,
-timing.csv, records.npy, events.log, summary.json and plots.
+timing.csv, records.npy, events.log, summary.json and plots (with `tables` including
+"parquet": ticks.parquet and timing.parquet too, firmware_host.parquet_log; without "csv": no
+CSV files).
 
 Rows are kept in memory on the hot path (firmware_host.ticklog's ring) and written here in
 chunks between ticks, so a tick never formats text or touches the disk. ticks.csv is
@@ -188,10 +190,22 @@ class RunLog:
         now_ns: Callable[[], int],
         *,
         opener: Callable[[Path], BinaryIO] | None = None,
+        tables: tuple[str, ...] = ("csv",),
     ) -> None:
         self.dir = Path(run_dir)
         self._now_ns = now_ns
         self._open = opener or _open_raw
+        bad = set(tables) - {"csv", "parquet"}
+        if bad:
+            raise ValueError(f"tick log tables {sorted(bad)}: expected csv and/or parquet")
+        # ticks.csv and timing.csv, or not (records.npy is always written: the tools and the
+        # summary read it back); Parquet beside them (firmware_host.parquet_log)
+        self._names = (*(("ticks.csv", "timing.csv") if "csv" in tables else ()), RECORDS_FILE)
+        self._parquet = None
+        if "parquet" in tables:
+            from firmware_host.parquet_log import ParquetTables
+
+            self._parquet = ParquetTables(self.dir, self._open)
         self._files: dict[str, _File] = {}
         self._readers: list[Callable[[np.ndarray], None]] = []
         self.rows_written = 0  # records on disk (whole rows in every table)
@@ -247,17 +261,16 @@ class RunLog:
                     self.event(f"log: reader {reader!r} dropped: {type(e).__name__}: {e}")
         if self.write_error is not None:
             return
-        names = ("ticks.csv", "timing.csv", RECORDS_FILE)
+        names = self._names
         current = names[0]
         try:
             for name in names:
                 current = name
                 self._ensure(name)
-            chunks = (
-                format_rows(TICK_COLUMNS, rows[:, _TICK_IDX]),
-                format_rows(TIMING_COLUMNS, rows[:, _TIMING_IDX]),
-                rows.tobytes(),
-            )
+            if self._parquet is not None:
+                current = "ticks.parquet"
+                self._parquet.open()
+            chunks = tuple(self._chunk(name, rows) for name in names)
             for name, data in zip(names, chunks, strict=True):
                 current = name
                 self._files[name].write(data)
@@ -266,12 +279,23 @@ class RunLog:
             f.seek(0)  # the header names the rows on disk, also after a SIGKILL
             f.write(_npy_header(self.rows_written + len(rows)))
             f.seek(0, os.SEEK_END)
+            if self._parquet is not None and len(rows):
+                current = "ticks.parquet"
+                self._parquet.append(rows)
         except OSError as e:
             self._fail(e, current, names)
             raise self._raise_once() from None
         for name, data in zip(names, chunks, strict=True):
             self._files[name].good += len(data)
         self.rows_written += len(rows)
+
+    @staticmethod
+    def _chunk(name: str, rows: np.ndarray) -> bytes:
+        if name == "ticks.csv":
+            return format_rows(TICK_COLUMNS, rows[:, _TICK_IDX])
+        if name == "timing.csv":
+            return format_rows(TIMING_COLUMNS, rows[:, _TIMING_IDX])
+        return rows.tobytes()
 
     def _ensure(self, name: str, head: bytes | None = None) -> None:
         if name in self._files:
@@ -307,6 +331,9 @@ class RunLog:
         for file in self._files.values():
             file.close()
         self.event(f"log: {self.write_error}")
+        if self._parquet is not None:
+            self._parquet.abandon()
+            self.event("log: ticks.parquet and timing.parquet removed (unreadable without end)")
 
     def _raise_once(self) -> LogWriteError:
         return self.write_error  # type: ignore[return-value]
@@ -335,7 +362,14 @@ class RunLog:
             return False
 
     def close(self) -> None:
-        """Close every file; never raises (teardown must finish)."""
+        """Close every file (Parquet: its last row group and footer); never raises (teardown
+        must finish): a Parquet file that cannot be finished is removed and said so."""
+        if self._parquet is not None and self.write_error is None:
+            try:
+                self._parquet.close()
+            except OSError as e:
+                self._parquet.abandon()
+                self.event(f"log: {_reason(e)} finishing the Parquet files; removed")
         for file in self._files.values():
             file.close()
         if self._events is not None:

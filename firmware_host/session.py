@@ -6,13 +6,14 @@ import re
 import sys
 from pathlib import Path
 
-from firmware_host import config, exit_codes, plots, summary
+from firmware_host import config, exit_codes, plots, progress, summary
 from firmware_host.bench_config import BenchConfig
 from firmware_host.commands import CommandSource, RecordSink
 from firmware_host.config import ConfigError
 from firmware_host.exit_codes import ExitCode
 from firmware_host.held_signals import HeldSignals, Interrupted
 from firmware_host.loop import ClosedLoop, Devices, LoopResult
+from firmware_host.run_options import RunOptions
 from firmware_host.runlog import LogWriteError, RunDirError, RunLog, make_run_dir
 from firmware_host.startup import AcquisitionFailed
 from hal import CoilCalibration
@@ -142,7 +143,12 @@ def _make_run_dir(out_root: str | Path, name: str) -> Path:
 
 
 def execute(
-    cfg: BenchConfig, path_name: str, out_root: str | Path, *, console=None
+    cfg: BenchConfig,
+    path_name: str,
+    out_root: str | Path,
+    *,
+    console=None,
+    options: RunOptions | None = None,
 ) -> tuple[dict, Path, LoopResult]:
     """Run the loop once; returns (summary, run folder, result).
 
@@ -150,6 +156,7 @@ def execute(
     folder exists and before the loop starts; it returns a started link with `.commands`
     (a CommandSource), `.sink` (a RecordSink) and `.close()`, closed after the loop has
     zeroed the coils (firmware_host.console.app). The run is otherwise the same as `run`.
+    `options` (firmware_host.run_options): the tick log's formats and the progress bar.
 
     Raises ConfigError (nothing started) for bad input, LogLostError when the coils were
     zeroed but the log could not be written."""
@@ -160,7 +167,8 @@ def execute(
     what = "console" if console is not None else path.name
     run_dir = _make_run_dir(out_root, f"{cfg.run.name}-{what}")
     try:
-        log = RunLog(run_dir, devices.clock.now_ns)
+        opts = options or RunOptions()
+        log = RunLog(run_dir, devices.clock.now_ns, tables=opts.tables)
         log.write_config(config.dump_toml(cfg))
         log.event(
             f"run {run_dir.name}: path {path.name}, backend {cfg.run.backend}, "
@@ -176,6 +184,9 @@ def execute(
         loop = make_loop(cfg, devices, follower, log, commands=link.commands, sink=link.sink)
     acc = summary.RunAccumulator(path)  # fed by the tick log as it writes: bounded memory
     log.add_reader(acc)
+    bar = progress.for_run(path, cfg.run.duration_s, enabled=opts.progress and link is None)
+    if bar is not None:  # fed by the tick log too: between ticks, a few redraws a second
+        log.add_reader(bar)
     # A signal after the loop gave its handlers back: held until the summary is written,
     # then it ends the run at once with the operator-stop code (firmware_host.held_signals).
     held = HeldSignals()
@@ -186,6 +197,8 @@ def execute(
             e.signal = e.signal or held.signal
             raise
         finally:
+            if bar is not None:  # cleared before the summary line is printed
+                bar.close()
             if link is not None:  # after the loop: the coils are at zero by now
                 link.close()
         if held.signal is None:
@@ -298,8 +311,9 @@ def _stop_why(run_dir: Path) -> str | None:
 def run_from_args(args) -> int:
     """`run`: the whole run from the command line; returns its exit code
     (firmware_host.exit_codes) after printing the summary and the final line."""
-    from firmware_host.run_options import overrides
+    from firmware_host.run_options import overrides, run_options
 
+    opts = run_options(args)  # --format parquet without pyarrow: bad input, nothing started
     sets = list(args.set) + overrides(args)  # --path-scale
     if args.calibration:
         from firmware_host.calibration import calibration_overrides, read_calibration
@@ -320,14 +334,16 @@ def run_from_args(args) -> int:
             "run.acquire = 'operator' needs an operator: use python -m firmware_host console "
             "(a plain run finds the swimmer itself: run.acquire = 'auto')"
         )
-    return execute_and_report(cfg, args.path, args.out)
+    return execute_and_report(cfg, args.path, args.out, options=opts)
 
 
-def execute_and_report(cfg: BenchConfig, path_name: str, out_root, *, console=None) -> int:
+def execute_and_report(
+    cfg: BenchConfig, path_name: str, out_root, *, console=None, options: RunOptions | None = None
+) -> int:
     """execute(), then the summary line, the run folder and the final line in words;
     returns the exit code (firmware_host.exit_codes). `run` and `console` both end here."""
     try:
-        s, run_dir, result = execute(cfg, path_name, out_root, console=console)
+        s, run_dir, result = execute(cfg, path_name, out_root, console=console, options=options)
     except LogLostError as e:
         if e.summary is not None:  # what could not be written is printed
             print(summary.one_line(e.summary))
