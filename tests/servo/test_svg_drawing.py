@@ -201,4 +201,4 @@ def test_the_shipped_example_drawings_fit_the_dish_at_both_scales():
             assert p.length_mm > 100.0, f
     rc = make_path(str(PATHS / "rect_and_circle.svg"), scale="mm")
     assert ptp(rc) == pytest.approx((36.0, 22.0))
-    assert len(rc.corners()) == 5  # the rect's four corners and the turn into the join
+    assert len(rc.corners()) == 5  # off the circle onto the join, onto the rect, 3 more
