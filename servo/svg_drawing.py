@@ -101,8 +101,8 @@ def _prepare(root: ET.Element) -> tuple[dict[str, int], tuple[float | None, floa
     """Check and tidy the document before svgelements reads it: every `d` and `transform`
     readable (ValueError saying where), nesting and <use> bounded, never-drawn containers
     moved into one <defs> at the top (svgelements would draw a loose <symbol>'s content, and
-    a <marker>'s or a <mask>'s). Returns the undrawable elements counted and whether the
-    root gives its size (width/height) in a unit. An iterative walk: no recursion."""
+    a <marker>'s or a <mask>'s). Returns the undrawable elements counted and the root's width
+    and height in mm (None where not given in a unit). An iterative walk: no recursion."""
     if _local(root.tag) != "svg":
         raise ValueError(f"not an SVG drawing: its root element is <{_local(root.tag)}>")
     by_id: dict[str, ET.Element] = {}
@@ -150,7 +150,10 @@ def _prepare(root: ET.Element) -> tuple[dict[str, int], tuple[float | None, floa
         defs.append(node)
     root.insert(0, defs)
     w, h = _length_mm(root.get("width")), _length_mm(root.get("height"))
-    vb = [float(v) for v in re.split(r"[\s,]+", (root.get("viewBox") or "").strip()) if v]
+    try:
+        vb = [float(v) for v in re.split(r"[\s,]+", (root.get("viewBox") or "").strip()) if v]
+    except ValueError:
+        raise ValueError(f"<svg>: viewBox {root.get('viewBox')!r} is not four numbers") from None
     if len(vb) == 4 and vb[2] > 0 and vb[3] > 0 and (w is None) != (h is None):
         # only one of them given: the other from the viewBox's aspect ratio (SVG 2's auto),
         # which svgelements would otherwise take as 100 % of nothing

@@ -202,3 +202,9 @@ def test_the_shipped_example_drawings_fit_the_dish_at_both_scales():
     rc = make_path(str(PATHS / "rect_and_circle.svg"), scale="mm")
     assert ptp(rc) == pytest.approx((36.0, 22.0))
     assert len(rc.corners()) == 5  # off the circle onto the join, onto the rect, 3 more
+
+
+def test_a_viewbox_that_is_not_numbers_is_refused_saying_so(tmp_path):
+    f = svg(tmp_path, '<rect width="1" height="1"/>', 'width="9mm" viewBox="0 0 a 1"')
+    with pytest.raises(ValueError, match=r"d.svg: <svg>: viewBox '0 0 a 1' is not four numbers"):
+        load_svg_path(f)
