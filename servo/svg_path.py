@@ -8,6 +8,11 @@ cubic Beziers (a quadratic exactly; an arc in spans of at most 90 deg, relative 
 (("L", p1) or ("C", c1, c2, p1)). An affine transform maps cubics exactly, so the caller
 scales and flattens after parsing (servo.path_files).
 
+svgelements reads the drawings (servo.svg_drawing) but passes over what it cannot read
+without a word (a `d` cut short, a transform with the wrong arity): parse_d and
+parse_transform check every `d` and `transform` first, so such a file is refused saying
+where instead of being swum half-drawn. SubPath is the piece list both produce.
+
 Element `transform` attributes use the same affine matrix [a c e; b d f] as SVG:
 matrix(a b c d e f), translate, scale, rotate(angle [cx cy]), skewX, skewY.
 """
