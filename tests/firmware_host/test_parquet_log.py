@@ -7,6 +7,7 @@ import json
 import sys
 
 import numpy as np
+import pyarrow.parquet as pq  # the dev extra installs it: make test writes Parquet
 import pytest
 
 from firmware_host import run_options
@@ -25,8 +26,6 @@ from firmware_host.ticklog import (
 )
 
 from .test_runlog import Disk, records, reference_csv
-
-pq = pytest.importorskip("pyarrow.parquet")  # the dev extra installs it: make test runs these
 
 
 def write_log(tmp_path, rows, tables, opener=None, chunk=32):
