@@ -2,7 +2,7 @@
 calibration file that `python -m firmware_host run --calibration FILE` loads.
 
     python -m tools.characterize --config configs/sim.toml --out runs/char [--quick]
-        [--seed N] [--swim-s S] [--set section.key=value ...]
+        [--repeats N] [--seed N] [--swim-s S] [--set section.key=value ...]
 
 Each swim is an ordinary run of the loop (firmware_host.session.execute) in servo mode
 "fixed": the field held at one (B, f), the heading loop closed along a straight line across
@@ -14,13 +14,18 @@ natural frequency; block length from the config; the water's drift along the lin
 nuisance, which the alternating directions separate).
 
 Writes to DIR: calibration.toml (firmware_host.calibration), characterization.json (the
-fit, every swim and, on the simulated bench, the simulator's true parameters and the fit's
-error against them), fig9_displacement.png (displacement against time per B and per f,
-solid measured, dashed the fitted model, as the paper's Fig. 9), speed_fit.png (speed
-against B and f with the fitted curves), swims/ (one run folder per swim).
+fit, every swim with its speed's standard error and, on the simulated bench, the
+simulator's true parameters and the fit's error against them), fig9_displacement.png
+(displacement against time per B and per f, solid measured, dashed the fitted model, as the
+paper's Fig. 9), speed_fit.png (speed against B and f, error bars, the fitted eq.-7 curve
+with its parameters and their uncertainty), swims/ (one run folder per swim).
 
 The sweeps: B_SWEEP at F_FOR_B and F_SWEEP at B_FOR_F (the paper's 11 Hz and 70 G), or the
-QUICK_* ones with --quick. A swim ends at its line's end or after --swim-s seconds.
+QUICK_* ones with --quick; --repeats N swims each setting N times in a row (alternating
+directions), and speed_fit.png's error bars are then the sd over them (with one swim, the
+standard error of its speed from its 0.5 s windows). A swim ends at its line's end or after
+--swim-s seconds. The figures are drawn by tools.characterize_plots; one that fails is one
+line on stderr, and the calibration stands.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ from firmware_host.config import ConfigError
 from firmware_host.session import execute, resolve_config
 from servo import SpeedModelParams
 from servo.speed_fit import SpeedFit, fit_speed_model
+from tools.characterize_plots import window_speed_se, write_plots
 
 try:  # a progress bar if tqdm is installed; a plain one-line progress otherwise
     from tqdm import tqdm as _tqdm
@@ -71,6 +77,7 @@ class Swim:
     fit_from_s: float  # start of the speed fit window, s
     speed_mm_s: float  # slope of disp over the window
     run_dir: str
+    speed_se_mm_s: float = math.nan  # standard error from the window's 0.5 s pieces
 
     @property
     def fit_duration_s(self) -> float:
@@ -145,12 +152,16 @@ def read_swim(run_dir: Path, b_gauss: float, f_hz: float, sign: float) -> Swim:
             "of steady swimming to fit (longer --swim-s, or a longer line)"
         )
     slope = float(np.polyfit(t[m], disp[m], 1)[0])
-    return Swim(b_gauss, f_hz, sign, t, disp, t0, slope, str(run_dir))
+    se = window_speed_se(t[m], disp[m])
+    return Swim(b_gauss, f_hz, sign, t, disp, t0, slope, str(run_dir), se)
 
 
-def sweep_settings(quick: bool) -> list[tuple[float, float]]:
+def sweep_settings(quick: bool, repeats: int = 1) -> list[tuple[float, float]]:
+    """Every (B, f) of the sweep, each `repeats` times in a row (the swims alternate
+    directions, so two repeats swim a setting both ways)."""
     bs, fs = (QUICK_B_SWEEP, QUICK_F_SWEEP) if quick else (B_SWEEP, F_SWEEP)
-    return [(b, F_FOR_B) for b in bs] + [(B_FOR_F, f) for f in fs]
+    one = [(b, F_FOR_B) for b in bs] + [(B_FOR_F, f) for f in fs]
+    return [bf for bf in one for _ in range(max(1, repeats))]
 
 
 def run_swims(
@@ -205,68 +216,12 @@ def fit_swims(swims: list[Swim], block_length_mm: float) -> SpeedFit:
     )
 
 
-def _plots(swims: list[Swim], fit: SpeedFit, out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    model = fit.model()
-    by_b = [s for s in swims if s.f_hz == F_FOR_B]
-    by_f = [s for s in swims if s.b_gauss == B_FOR_F and s.f_hz != F_FOR_B]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, group, label, title in (
-        (axes[0], by_b, lambda s: f"{s.b_gauss:g} G", f"(a) f = {F_FOR_B:g} Hz"),
-        (axes[1], by_f, lambda s: f"{s.f_hz:g} Hz", f"(b) B = {B_FOR_F:g} G"),
-    ):
-        for i, s in enumerate(group):
-            c = f"C{i % 10}"
-            ax.plot(s.t_s, s.disp_mm, "-", color=c, lw=1.4, label=label(s))
-            # the fitted model (eq. 7 + the drift along this swim), through the measured
-            # displacement at the start of the fit window
-            v = model.speed_mm_s(s.b_gauss, s.f_hz) + fit.drift_mm_s * s.sign
-            d0 = float(np.interp(s.fit_from_s, s.t_s, s.disp_mm))
-            tt = np.array([s.fit_from_s, s.t_s[-1]])
-            ax.plot(tt, d0 + v * (tt - s.fit_from_s), "--", color=c, lw=1.0)
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("displacement (mm)")
-        ax.set_title(title + ": solid measured, dashed model")
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "fig9_displacement.png", dpi=110)
-    plt.close(fig)
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.0))
-    for ax, group, key, fixed in (
-        (axes[0], by_b, "b_gauss", F_FOR_B),
-        (axes[1], by_f, "f_hz", B_FOR_F),
-    ):
-        if not group:
-            continue
-        xs = np.array([getattr(s, key) for s in group])
-        vs = np.array([s.speed_mm_s - fit.drift_mm_s * s.sign for s in group])
-        ax.plot(xs, vs, "o", label="measured (drift removed)")
-        grid = np.linspace(0.8 * xs.min(), 1.1 * xs.max(), 200)
-        if key == "b_gauss":
-            curve = [model.speed_mm_s(g, fixed) for g in grid]
-        else:
-            curve = [model.speed_mm_s(fixed, g) for g in grid]
-        ax.plot(grid, curve, "-", label="eq. 7 fitted")
-        ax.set_xlabel("B (G)" if key == "b_gauss" else "f (Hz)")
-        ax.set_ylabel("speed (mm/s)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "speed_fit.png", dpi=110)
-    plt.close(fig)
-
-
 def characterize(
     config: str,
     out: str | Path,
     *,
     quick: bool = False,
+    repeats: int = 1,
     sets: list[str] = (),
     swim_s: float | None = None,
     seed: int | None = None,
@@ -275,9 +230,11 @@ def characterize(
     plots: bool = True,
 ) -> dict:
     """The whole characterization (module docstring); returns the report it writes."""
+    if repeats < 1:
+        raise ValueError(f"--repeats {repeats}: at least 1 swim per setting")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = settings or sweep_settings(quick)
+    settings = settings or sweep_settings(quick, repeats)
     swim_s = swim_s if swim_s is not None else (QUICK_SWIM_S if quick else SWIM_S)
     swims, base = run_swims(config, out, settings, sets=sets, swim_s=swim_s, seed=seed, quiet=quiet)
     prior = base.servo.model
@@ -320,7 +277,10 @@ def characterize(
             "deflection_gain_mm_per_gauss": prior.deflection_gain_mm_per_gauss,
             "natural_freq_hz": prior.natural_freq_hz,
         },
-        "swims": [dict(r, run_dir=s.run_dir) for r, s in zip(swim_rows, swims, strict=True)],
+        "swims": [
+            dict(r, speed_se_mm_s=_round_or_none(s.speed_se_mm_s, 5), run_dir=s.run_dir)
+            for r, s in zip(swim_rows, swims, strict=True)
+        ],
     }
     if base.run.backend == "sim":
         sw = base.sim.swimmer
@@ -335,8 +295,13 @@ def characterize(
         }
     (out / "characterization.json").write_text(json.dumps(report, indent=2) + "\n")
     if plots:
-        _plots(swims, fit, out)
+        for line in write_plots(swims, fit, out, F_FOR_B, B_FOR_F):
+            print(f"tools.characterize: {line}", file=sys.stderr)
     return report
+
+
+def _round_or_none(v: float, nd: int) -> float | None:
+    return round(v, nd) if math.isfinite(v) else None  # JSON has no NaN
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -347,13 +312,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="folder for the calibration, plots and swims")
     p.add_argument("--quick", action="store_true", help="a reduced sweep of short swims")
     p.add_argument("--swim-s", type=float, help="longest swim, s (default 4, quick 2.5)")
+    p.add_argument(
+        "--repeats", type=int, default=1, help="swims per setting, alternating (error bars: sd)"
+    )
     p.add_argument("--seed", type=int, help="simulator seed of the first swim (sim.seed)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     args = p.parse_args(argv)
     try:
         rep = characterize(
             args.config, args.out, quick=args.quick, sets=args.set, swim_s=args.swim_s,
-            seed=args.seed,
+            seed=args.seed, repeats=args.repeats,
         )  # fmt: skip
     except (ConfigError, ValueError) as e:
         print(f"tools.characterize: {e}", file=sys.stderr)
