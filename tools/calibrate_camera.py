@@ -2,7 +2,7 @@
 
     .venv/bin/python -m tools.calibrate_camera --image board.png \\
         --checkerboard 9x6 --square-mm 10 [--origin-px U,V] [--focal-px F] [--no-lens] \\
-        [--write configs/bench.toml] [--report runs/camera_map.json]
+        [--write configs/bench.toml] [--report runs/camera_map.json] [--overlay PNG]
 
     .venv/bin/python -m tools.calibrate_camera --config configs/bench.toml --frames 10 \\
         --rim-diameter-mm 100 [--rotation-deg A] [--edge inner|strongest] [--write ...]
@@ -21,7 +21,10 @@ board on the water surface, or correct for its thickness).
 
 Output: the [camera_map] section, printed; --write CONFIG replaces that section in the
 config file in place (the rest of the file is kept as it is), so `run --config CONFIG` uses
-it; --report FILE writes every figure as JSON. Exit codes: 0 done, 1 target not found,
+it; --report FILE writes every figure as JSON. An overlay image (tools.calibration_overlay:
+the detected corners or rim points, where the map puts them, the world axes) is written to
+--overlay PNG, else beside the report (FILE.png), else beside --write CONFIG
+(CONFIG_camera_map.png), so the fit can be checked by eye. Exit codes: 0 done, 1 target not found,
 2 bad input.
 """
 
@@ -34,6 +37,7 @@ import math
 import re
 import sys
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +47,7 @@ import numpy as np
 from firmware_host import config
 from firmware_host.config import ConfigError
 from hal import CameraCalibration
+from tools.calibration_overlay import checkerboard_overlay, rim_overlay, write_overlay
 from tools.camera_geometry import (
     CheckerboardResult,
     RimResult,
@@ -201,11 +206,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--rim-guess", metavar="U,V,R", help="rim: start circle instead of Hough")
     p.add_argument("--write", metavar="CONFIG", help="replace [camera_map] in this file")
     p.add_argument("--report", metavar="FILE", help="write every figure as JSON")
+    p.add_argument(
+        "--overlay", metavar="PNG", help="the fit drawn on the image (default: beside the output)"
+    )
     return p
 
 
-def run(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
-    """Calibrate; returns (section text, report)."""
+def run(args: argparse.Namespace) -> tuple[str, dict[str, Any], Callable[[], np.ndarray]]:
+    """Calibrate; returns (section text, report, a function drawing the overlay image)."""
     if args.image:
         image = load_image(args.image, args.frames)
     else:
@@ -238,6 +246,9 @@ def run(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
             }
             report["fit_without_lens"] = _fit_dict(r.fit)
         report.update(method="checkerboard", cols=cols, rows=rows, square_mm=args.square_mm)
+
+        def overlay() -> np.ndarray:
+            return checkerboard_overlay(image, r, fit.calibration, what)
     else:
         if args.rim_diameter_mm <= 0:
             raise ConfigError("--rim-diameter-mm must be > 0")
@@ -251,14 +262,31 @@ def run(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
         report.update(
             method="rim", diameter_mm=args.rim_diameter_mm, radius_px=rr.radius_px, edge=args.edge
         )
+
+        def overlay() -> np.ndarray:
+            return rim_overlay(image, rr, fit.calibration, what)
+
     report["camera_map"] = _fit_dict(fit)
-    return section_text(fit, what, lens_line), report
+    return section_text(fit, what, lens_line), report, overlay
+
+
+def overlay_path(args: argparse.Namespace) -> Path | None:
+    """Where the overlay goes: --overlay, else beside --report (same name, .png), else beside
+    --write (<config>_camera_map.png); None when the map is only printed."""
+    if args.overlay:
+        return Path(args.overlay)
+    if args.report:
+        return Path(args.report).with_suffix(".png")
+    if args.write:
+        w = Path(args.write)
+        return w.with_name(f"{w.stem}_camera_map.png")
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        text, report = run(args)
+        text, report, overlay = run(args)
         if args.write:
             cal = write_section(args.write, text)
             report["written_to"] = str(args.write)
@@ -275,6 +303,13 @@ def main(argv: list[str] | None = None) -> int:
     print(text, end="")
     if args.write:
         print(f"written to {args.write}")
+    where = overlay_path(args)
+    if where is not None:
+        try:  # the map stands without its picture: a failure is one line, exit still 0
+            print(f"overlay (check the fit by eye): {write_overlay(where, overlay())}")
+        except Exception as e:
+            print(f"tools.calibrate_camera: overlay not written: {type(e).__name__}: {e}",
+                  file=sys.stderr)  # fmt: skip
     return EXIT_OK
 
 

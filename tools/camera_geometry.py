@@ -101,6 +101,7 @@ class CheckerboardResult:
     # it maps the pixels the camera sees (what tools.calibrate_camera writes)
     fit_undistorted: SimilarityFit | None
     corners_px: np.ndarray
+    grid_mm: np.ndarray | None = None  # the corners' board positions, as fitted (centred)
 
 
 def find_corners(image: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
@@ -183,7 +184,7 @@ def calibrate_checkerboard(
             fit_u.max_px,
             fit_u.n_points,
         )
-    return CheckerboardResult(fit, model, fit_u, corners)
+    return CheckerboardResult(fit, model, fit_u, corners, grid)
 
 
 def _with_origin(fit: SimilarityFit, origin_px: tuple[float, float] | None) -> SimilarityFit:
@@ -231,6 +232,7 @@ class RimResult:
     radius_px: float
     rms_px: float  # edge points about the fitted circle
     n_points: int
+    edge_px: np.ndarray | None = None  # the edge points the circle was fitted to (inliers)
 
 
 def _coarse_circle(gray: np.ndarray) -> tuple[float, float, float]:
@@ -352,4 +354,4 @@ def calibrate_rim(
     cal = CameraCalibration(px_per_mm=s, u0_px=u, v0_px=v, rotation_rad=rotation_rad)
     rms = float(np.sqrt(np.mean(res**2)))
     fit = SimilarityFit(cal, rms, float(np.abs(res).max()), int(keep.sum()))
-    return RimResult(fit, (u, v), r, rms, int(keep.sum()))
+    return RimResult(fit, (u, v), r, rms, int(keep.sum()), pts[keep])

@@ -76,9 +76,10 @@ def trajectory_figure(ticks, path, info: RunInfo) -> Figure:
     ok = np.flatnonzero(np.isfinite(x) & np.isfinite(y))
     if ok.size:
         i0, i1 = ok[0], ok[-1]
-        ax.plot(x[i0], y[i0], "o", ms=9, mfc="#2ca02c", mec="white", mew=1.2, zorder=7,
+        # the end smaller and above: on a closed path both stay visible
+        ax.plot(x[i0], y[i0], "o", ms=11, mfc="#2ca02c", mec="white", mew=1.2, zorder=7,
                 label="start")  # fmt: skip
-        ax.plot(x[i1], y[i1], "s", ms=8, mfc="#d62728", mec="white", mew=1.2, zorder=7,
+        ax.plot(x[i1], y[i1], "s", ms=6, mfc="#d62728", mec="white", mew=1.0, zorder=8,
                 label="end")  # fmt: skip
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm, down the image)")

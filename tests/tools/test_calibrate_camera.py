@@ -17,8 +17,8 @@ from firmware_host.bench_config import BenchConfig
 from hal import CameraCalibration
 from sim_hal import SimCameraParams, SwimmerParams, SwimmerRenderer
 from tests.tools.render_targets import render_checkerboard, render_dish
-from tools import calibrate_camera
-from tools.camera_geometry import calibrate_checkerboard, calibrate_rim
+from tools import calibrate_camera, calibration_overlay
+from tools.camera_geometry import board_grid_mm, calibrate_checkerboard, calibrate_rim
 
 ROOT = Path(__file__).resolve().parents[2]
 SIZE = (800, 640)
@@ -192,3 +192,75 @@ def test_cli_bad_input_exits_2(tmp_path, capsys):
     png = _board_png(tmp_path, CameraCalibration(7.0, 400.0, 320.0, 0.0))
     code = calibrate_camera.main(["--image", str(png), "--checkerboard", "9x6"])
     assert code == 2 and "--square-mm" in capsys.readouterr().err
+
+
+# ---- the overlay: the fit drawn on the image, to check by eye -----------------------------------
+OVERLAY_TRUTH = CameraCalibration(7.1, 402.0, 315.5, math.radians(4.0))
+
+
+@pytest.fixture(scope="module")
+def board_png(tmp_path_factory):
+    return _board_png(tmp_path_factory.mktemp("board"), OVERLAY_TRUTH)
+
+
+def test_checkerboard_overlay_rings_every_corner_beside_the_report(board_png, tmp_path, capsys):
+    report = tmp_path / "out" / "map.json"
+    args = ["--image", str(board_png), "--checkerboard", "9x6", "--square-mm", "8"]
+    assert calibrate_camera.main([*args, "--report", str(report)]) == 0
+    over = tmp_path / "out" / "map.png"  # beside the report
+    assert f"overlay (check the fit by eye): {over}" in capsys.readouterr().out
+    img = cv2.imread(str(over), cv2.IMREAD_COLOR)
+    assert img.shape == (SIZE[1], SIZE[0], 3)  # full resolution: a pixel's error shows
+    # a green ring around every corner of the board (where the truth puts them)
+    green = (img[..., 1] > 150) & (img[..., 2] < 120) & (img[..., 0] < 120)
+    grid = board_grid_mm(9, 6, 8.0)
+    for x, y in grid:
+        u, v = OVERLAY_TRUTH.to_px(x, y)
+        u, v = round(u), round(v)
+        ring = green[v - 9 : v + 10, u - 9 : u + 10]
+        hole = green[v - 1 : v + 2, u - 1 : u + 2]  # a ring, not a dot: the corner stays visible
+        assert ring.sum() > 10 and not hole.any(), (u, v)
+    assert green.sum() < 60 * len(grid)  # and not much else green on a grey image
+
+
+def test_the_overlay_goes_beside_the_output_or_where_asked():
+    ns = calibrate_camera._parser().parse_args
+    base = ["--image", "b.png", "--rim-diameter-mm", "100"]
+    assert calibrate_camera.overlay_path(ns([*base, "--overlay", "x/o.png"])) == Path("x/o.png")
+    got = calibrate_camera.overlay_path(ns([*base, "--report", "r/m.json", "--write", "c/b.toml"]))
+    assert got == Path("r/m.png")
+    got = calibrate_camera.overlay_path(ns([*base, "--write", "configs/bench.toml"]))
+    assert got == Path("configs/bench_camera_map.png")
+    assert calibrate_camera.overlay_path(ns(base)) is None  # only printed: no picture
+
+
+def test_predicted_corners_follow_a_given_origin_and_show_a_wrong_scale(board_png):
+    img = cv2.imread(str(board_png), cv2.IMREAD_GRAYSCALE)
+    r = calibrate_checkerboard(img, 9, 6, 8.0, origin_px=(390.5, 311.25), lens=False)
+    cal = r.fit.calibration
+    pred = calibration_overlay.predicted_corners_px(cal, r.grid_mm, r.corners_px)
+    assert np.abs(pred - r.corners_px).max() < 0.3  # the origin moves the world, not the board
+    wrong = replace(cal, px_per_mm=cal.px_per_mm * 1.01)  # 1 % off: the outer corners move
+    pred = calibration_overlay.predicted_corners_px(wrong, r.grid_mm, r.corners_px)
+    assert np.abs(pred - r.corners_px).max() > 1.5
+
+
+def test_rim_overlay_draws_the_fitted_circle_and_its_edge_points(tmp_path, capsys):
+    truth = CameraCalibration(5.0, 400.0, 320.0, 0.0)
+    png = tmp_path / "dish.png"
+    cv2.imwrite(str(png), render_dish(truth, 50.0, SIZE, seed=5))
+    over = tmp_path / "rim_check.png"
+    code = calibrate_camera.main(
+        ["--image", str(png), "--rim-diameter-mm", "100", "--overlay", str(over)]
+    )
+    assert code == 0 and f"overlay (check the fit by eye): {over}" in capsys.readouterr().out
+    o = cv2.imread(str(over), cv2.IMREAD_COLOR)
+    red = (o[..., 2] > 180) & (o[..., 1] < 100) & (o[..., 0] < 100)
+    vv, uu = np.nonzero(red)
+    r_px = np.hypot(uu - 400.0, vv - 320.0)
+    assert (np.abs(r_px - 250.0) < 2.0).sum() > 1200 and (r_px > 255).sum() == 0  # the circle
+    green = (o[..., 1] > 150) & (o[..., 2] < 120) & (o[..., 0] < 120)
+    gv, gu = np.nonzero(green)
+    g_r = np.hypot(gu - 400.0, gv - 320.0)
+    far = g_r > 100  # beside the y axis arrow at the centre: the edge points, on the rim
+    assert far.sum() > 500 and (np.abs(g_r[far] - 250.0) < 4.0).mean() > 0.95
