@@ -209,8 +209,10 @@ def test_checkerboard_overlay_rings_every_corner_beside_the_report(board_png, tm
     assert calibrate_camera.main([*args, "--report", str(report)]) == 0
     over = tmp_path / "out" / "map.png"  # beside the report
     assert f"overlay (check the fit by eye): {over}" in capsys.readouterr().out
-    img = cv2.imread(str(over), cv2.IMREAD_COLOR)
-    assert img.shape == (SIZE[1], SIZE[0], 3)  # full resolution: a pixel's error shows
+    full = cv2.imread(str(over), cv2.IMREAD_COLOR)
+    # the image at full resolution (a pixel's error shows), the figures and loupes below it
+    assert full.shape[1] == SIZE[0] and full.shape[0] > SIZE[1] + 100
+    img = full[: SIZE[1]]
     # a green ring around every corner of the board (where the truth puts them)
     green = (img[..., 1] > 150) & (img[..., 2] < 120) & (img[..., 0] < 120)
     grid = board_grid_mm(9, 6, 8.0)
@@ -254,7 +256,7 @@ def test_rim_overlay_draws_the_fitted_circle_and_its_edge_points(tmp_path, capsy
         ["--image", str(png), "--rim-diameter-mm", "100", "--overlay", str(over)]
     )
     assert code == 0 and f"overlay (check the fit by eye): {over}" in capsys.readouterr().out
-    o = cv2.imread(str(over), cv2.IMREAD_COLOR)
+    o = cv2.imread(str(over), cv2.IMREAD_COLOR)[: SIZE[1]]  # the image, not the strip below
     red = (o[..., 2] > 180) & (o[..., 1] < 100) & (o[..., 0] < 100)
     vv, uu = np.nonzero(red)
     r_px = np.hypot(uu - 400.0, vv - 320.0)
