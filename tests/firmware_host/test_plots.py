@@ -233,7 +233,11 @@ def test_a_long_run_is_drawn_from_at_most_max_points_per_line(monkeypatch):
     assert max(len(ln.get_xdata()) for a in fig.axes for ln in a.get_lines()) == 1000
 
 
-def test_a_figure_that_fails_is_one_line_and_the_others_are_still_written(run_n, tmp_path):
+def test_a_figure_that_fails_is_one_line_and_the_others_are_still_written(
+    run_n, tmp_path, monkeypatch
+):
+    saved = []  # what reaches the disk (writing PNGs is the first test's)
+    monkeypatch.setattr(plots, "save", lambda fig, p: saved.append((p.name, len(fig.axes))))
     cols = dict(run_n.ticks._c)
     del cols["b_gauss"]  # an old log without a column: only the field figure needs it
     names = tuple(c for c in TICK_COLUMNS if c != "b_gauss")
@@ -241,5 +245,8 @@ def test_a_figure_that_fails_is_one_line_and_the_others_are_still_written(run_n,
     failed = plots.write_all(broken, run_n.path, tmp_path, RATE_HZ)
     assert failed == ["plot field_coils.png not written: KeyError: 'b_gauss'"]
     assert (tmp_path / "events.log").read_text() == f"plots {failed[0]}\n"
-    for name in ("trajectory.png", "errors.png", "timing.png"):
-        png_size(tmp_path / name)
+    assert saved == [("trajectory.png", 3), ("errors.png", 2), ("timing.png", 1)]
+    # a disk that refuses the file: one line too, never an exception out of write_all
+    monkeypatch.setattr(plots, "save", lambda fig, p: (_ for _ in ()).throw(OSError(28, "full")))
+    failed = plots.write_all(run_n, run_n.path, tmp_path, RATE_HZ)
+    assert failed == [f"plot {n} not written: OSError: [Errno 28] full" for n in plots.FIGURES]

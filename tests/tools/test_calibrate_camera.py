@@ -200,7 +200,10 @@ OVERLAY_TRUTH = CameraCalibration(7.1, 402.0, 315.5, math.radians(4.0))
 
 @pytest.fixture(scope="module")
 def board_png(tmp_path_factory):
-    return _board_png(tmp_path_factory.mktemp("board"), OVERLAY_TRUTH)
+    img = render_checkerboard(OVERLAY_TRUTH, 9, 6, 8.0, SIZE, np.random.default_rng(4), ss=2)
+    path = tmp_path_factory.mktemp("board") / "board.png"
+    cv2.imwrite(str(path), img)
+    return path
 
 
 def test_checkerboard_overlay_rings_every_corner_beside_the_report(board_png, tmp_path, capsys):
@@ -236,15 +239,21 @@ def test_the_overlay_goes_beside_the_output_or_where_asked():
     assert calibrate_camera.overlay_path(ns(base)) is None  # only printed: no picture
 
 
-def test_predicted_corners_follow_a_given_origin_and_show_a_wrong_scale(board_png):
-    img = cv2.imread(str(board_png), cv2.IMREAD_GRAYSCALE)
-    r = calibrate_checkerboard(img, 9, 6, 8.0, origin_px=(390.5, 311.25), lens=False)
-    cal = r.fit.calibration
-    pred = calibration_overlay.predicted_corners_px(cal, r.grid_mm, r.corners_px)
-    assert np.abs(pred - r.corners_px).max() < 0.3  # the origin moves the world, not the board
+def test_predicted_corners_follow_a_given_origin_and_show_a_wrong_scale():
+    # corners exactly where a map puts a board; the world origin elsewhere (a given pixel)
+    grid = board_grid_mm(9, 6, 8.0)
+    board = CameraCalibration(7.0, 400.0, 320.0, math.radians(10.0))
+    corners = np.array([board.to_px(x, y) for x, y in grid])
+    cal = replace(board, u0_px=390.5, v0_px=311.25)  # the same map, origin moved
+    pred = calibration_overlay.predicted_corners_px(cal, grid, corners)
+    assert np.abs(pred - corners).max() < 1e-9  # the origin moves the world, not the board
     wrong = replace(cal, px_per_mm=cal.px_per_mm * 1.01)  # 1 % off: the outer corners move
-    pred = calibration_overlay.predicted_corners_px(wrong, r.grid_mm, r.corners_px)
-    assert np.abs(pred - r.corners_px).max() > 1.5
+    pred = calibration_overlay.predicted_corners_px(wrong, grid, corners)
+    assert np.abs(pred - corners).max() > 1.5
+    lens = replace(cal, lens_f_px=1600.0, lens_cx_px=399.5, lens_cy_px=319.5, lens_k1=-0.1)
+    seen = np.array([lens.distort_px(u, v) for u, v in corners])  # as a barrel lens shows them
+    pred = calibration_overlay.predicted_corners_px(lens, grid, seen)
+    assert np.abs(pred - seen).max() < 1e-6  # through the lens model, where the camera sees
 
 
 def test_rim_overlay_draws_the_fitted_circle_and_its_edge_points(tmp_path, capsys):
