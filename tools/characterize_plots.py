@@ -144,7 +144,7 @@ def speed_fit_figure(swims, fit: SpeedFit, f_for_b: float, b_for_f: float) -> Fi
                            label=f"f_n = {fit.natural_freq_hz:.2f} Hz")  # fmt: skip
         ax.plot(grid, curve, "-", color="C3", lw=1.5, label=fit_label(fit))
         ax.set_ylim(bottom=0.0, top=1.45 * max(max(curve), float(np.max(vs + np.nan_to_num(es)))))
-        ax.legend(fontsize=7.5, loc="upper left")
+        ax.legend(fontsize=8, loc="upper left")
     fig.suptitle("Swim speed and the eq.-7 fit", fontsize=11)
     return fig
 

@@ -26,7 +26,8 @@ C_DISH, C_REGION, C_CORNER = "0.35", "#d62728", "#ff7f0e"
 
 
 def trajectory_figure(ticks, path, info: RunInfo) -> Figure:
-    """The figure (two axes: the trajectory, then the error along the path), not saved."""
+    """The figure, not saved: three axes, the trajectory, the error along the path, and the
+    zoom on the largest error (hidden when no position was measured)."""
     t = Every(ticks)
     fig = new_figure(*FIG_IN)
     ax = fig.add_axes(TRAJ_RECT)
