@@ -250,3 +250,15 @@ def test_a_figure_that_fails_is_one_line_and_the_others_are_still_written(
     monkeypatch.setattr(plots, "save", lambda fig, p: (_ for _ in ()).throw(OSError(28, "full")))
     failed = plots.write_all(run_n, run_n.path, tmp_path, RATE_HZ)
     assert failed == [f"plot {n} not written: OSError: [Errno 28] full" for n in plots.FIGURES]
+
+
+def test_timing_shows_every_stage_on_log_bins_with_its_p50_and_p99(run_n):
+    fig = plots.timing_figure(run_n.timing)
+    (ax,) = fig.axes
+    assert ax.get_xscale() == "log" and ax.get_xlabel().startswith("latency (ms")
+    assert ax.get_ylabel() == "ticks (count)"
+    texts = legend_texts(fig)
+    assert len(texts) == 6
+    v = run_n.timing.col("track_us") / 1e3
+    p50, p99 = np.percentile(v, (50, 99))
+    assert f"track: p50 {p50:.3g}, p99 {p99:.3g} ms" in texts
