@@ -2,6 +2,7 @@
 
     run     --config FILE --path NAME --out DIR [--duration S] [--seed N] [--realtime]
             [--calibration FILE] [--set section.key=value ...]
+            [--record raw|overlay [--record-fps F]]
     doctor  --config FILE       check every configured device and driver, in plain words
     params  [--config FILE]     every config key with its default, unit and range
     console --config FILE [--port 8080] [--host H]   the loop and the operator console
@@ -53,6 +54,18 @@ def _parser() -> argparse.ArgumentParser:
         default=[],
         metavar="SECTION.KEY=VALUE",
         help="override a config key (repeatable)",
+    )
+    r.add_argument(
+        "--record",
+        choices=("raw", "overlay"),
+        help="record the frames into the run folder: raw (lossless rec.avi) or overlay "
+        "(overlay.mp4 for a talk: path, box, heading, reference drawn)",
+    )
+    r.add_argument(
+        "--record-fps",
+        type=float,
+        metavar="F",
+        help="frames a second recorded (default: the camera's rate, every frame)",
     )
     dp = sub.add_parser("doctor", help="check every configured device and driver")
     dp.add_argument("--config", required=True, help="TOML config file (configs/bench.toml)")

@@ -108,6 +108,7 @@ class ClosedLoop:
         sink: RecordSink | None = None,
         servo_params=None,
         make_servo=None,
+        sink_records_frames: bool = False,
     ) -> None:
         self.dev = devices
         self.tracker = tracker
@@ -157,6 +158,8 @@ class ClosedLoop:
                 make_servo=make_servo,
             )
         self.sink = sink
+        # `run --record` (firmware_host.recording): the sink records, so every new frame
+        self._sink_records = sink_records_frames
         # the frame reaches the console about console_frame_hz times a second
         self._image_every = max(1, round(run_params.rate_hz / run_params.console_frame_hz))
         self._published_seq = -1  # the last frame handed to the sink (recording: each once)
@@ -318,7 +321,7 @@ class ClosedLoop:
         image = None
         frame = self.tick.last_frame
         if frame is not None:
-            if self.operator is not None and self.operator.recording:
+            if self._sink_records or (self.operator is not None and self.operator.recording):
                 if frame.seq != self._published_seq:  # a tick without a new frame: none
                     image = frame.image
             elif int(rec[IDX["tick"]]) % self._image_every == 0:

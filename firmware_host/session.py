@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 import sys
 from pathlib import Path
@@ -62,6 +63,26 @@ def get_path(name: str, cfg: BenchConfig):
     return p
 
 
+def start_pose(cfg: BenchConfig, path) -> tuple[float, float, float]:
+    """Where the simulated swimmer is put down (sim.start_offset_mm, start_offset_deg,
+    start_heading_deg from the path's start); a real bench's swimmer is where it is. Raises
+    ConfigError when that start is outside safety.region_radius_mm (the dish check)."""
+    start = path.start_pose()
+    if cfg.run.backend != "sim":
+        return start
+    x, y, h = cfg.sim.start_pose_on(start)
+    # the whole body inside the region, as the watchdog judges the estimate
+    reach_mm = math.hypot(x, y) + 0.5 * cfg.sim.swimmer.body_length_mm
+    if reach_mm > cfg.safety.region_radius_mm:
+        raise ConfigError(
+            f"sim.start_offset_mm = {cfg.sim.start_offset_mm:g} (start_offset_deg = "
+            f"{cfg.sim.start_offset_deg:g}) puts the swimmer at ({x:.1f}, {y:.1f}) mm, its "
+            f"body reaching {reach_mm:.1f} mm from the dish centre: outside "
+            f"safety.region_radius_mm = {cfg.safety.region_radius_mm:g} mm"
+        )
+    return (x, y, h)
+
+
 def build_devices(cfg: BenchConfig, start_pose: tuple[float, float, float]) -> Devices:
     """The bench named by run.backend: the simulated one, or the real devices
     (firmware_host.devices.build_devices, the one factory of both)."""
@@ -78,9 +99,11 @@ def make_loop(
     *,
     commands: CommandSource | None = None,
     sink: RecordSink | None = None,
+    sink_records_frames: bool = False,
 ) -> ClosedLoop:
     """The stages of one tick, built from the config, around the given servo; with an
-    operator console, its command source and record sink."""
+    operator console, its command source and record sink; with `run --record`, the
+    recorder as the sink (sink_records_frames: it is handed every new frame)."""
     model = SpeedModel.from_params(cfg.servo.model)
     return ClosedLoop(
         devices=devices,
@@ -98,6 +121,7 @@ def make_loop(
         sink=sink,
         servo_params=cfg.servo,
         make_servo=lambda path: PathFollower(cfg.servo, path, model),
+        sink_records_frames=sink_records_frames,
     )
 
 
@@ -142,7 +166,7 @@ def _make_run_dir(out_root: str | Path, name: str) -> Path:
 
 
 def execute(
-    cfg: BenchConfig, path_name: str, out_root: str | Path, *, console=None
+    cfg: BenchConfig, path_name: str, out_root: str | Path, *, console=None, recorder=None
 ) -> tuple[dict, Path, LoopResult]:
     """Run the loop once; returns (summary, run folder, result).
 
@@ -150,13 +174,16 @@ def execute(
     folder exists and before the loop starts; it returns a started link with `.commands`
     (a CommandSource), `.sink` (a RecordSink) and `.close()`, closed after the loop has
     zeroed the coils (firmware_host.console.app). The run is otherwise the same as `run`.
+    `recorder`, when given, is a planned firmware_host.recording.RunRecorder (`run
+    --record`): opened in the run folder, handed every frame, closed after the loop; its
+    figures are summary.json's "recording".
 
     Raises ConfigError (nothing started) for bad input, LogLostError when the coils were
     zeroed but the log could not be written."""
     path = get_path(path_name, cfg)
     check_replay(cfg)
-    start = path.start_pose()
-    devices = build_devices(cfg, start)
+    start = path.start_pose()  # the loop's hint: where the path begins
+    devices = build_devices(cfg, start_pose(cfg, path))
     what = "console" if console is not None else path.name
     run_dir = _make_run_dir(out_root, f"{cfg.run.name}-{what}")
     try:
@@ -170,24 +197,37 @@ def execute(
         raise RunFolderError(f"cannot write in the run folder {run_dir}: {_why(e)}") from None
     follower = PathFollower(cfg.servo, path, SpeedModel.from_params(cfg.servo.model))
     link = console(cfg, devices, run_dir, path) if console is not None else None
-    if link is None:
+    if link is None and recorder is not None:
+        try:
+            recorder.open(run_dir)
+        except Exception as e:  # nothing opened yet but the recorder's own files
+            recorder.close()
+            raise RunFolderError(f"cannot record in the run folder {run_dir}: {e}") from None
+        loop = make_loop(cfg, devices, follower, log, sink=recorder, sink_records_frames=True)
+    elif link is None:
         loop = make_loop(cfg, devices, follower, log)
     else:
         loop = make_loop(cfg, devices, follower, log, commands=link.commands, sink=link.sink)
-    acc = summary.RunAccumulator(path)  # fed by the tick log as it writes: bounded memory
+    acc = summary.RunAccumulator(
+        path, cfg.servo.arrival_tolerance_mm
+    )  # fed by the tick log as it writes: bounded memory
     log.add_reader(acc)
     # A signal after the loop gave its handlers back: held until the summary is written,
     # then it ends the run at once with the operator-stop code (firmware_host.held_signals).
     held = HeldSignals()
     with held:
         try:
-            s, result = _run_and_summarise(cfg, loop, log, acc, path, follower, start, run_dir)
+            s, result = _run_and_summarise(
+                cfg, loop, log, acc, path, follower, start, run_dir, recorder
+            )
         except LogLostError as e:
             e.signal = e.signal or held.signal
             raise
         finally:
             if link is not None:  # after the loop: the coils are at zero by now
                 link.close()
+            if recorder is not None:  # idempotent: closed already unless the loop raised
+                recorder.close()
         if held.signal is None:
             try:
                 held.release()
@@ -209,8 +249,9 @@ def execute(
     return s, run_dir, result
 
 
-def _run_and_summarise(cfg, loop, log, acc, path, follower, start, run_dir):
-    """loop.run, then the summary written; the log closed on every path."""
+def _run_and_summarise(cfg, loop, log, acc, path, follower, start, run_dir, recorder=None):
+    """loop.run, then the summary written (with the recording's figures: the recorder is
+    closed first, after the coils are at zero); the log closed on every path."""
     s = None
     try:
         try:
@@ -234,7 +275,10 @@ def _run_and_summarise(cfg, loop, log, acc, path, follower, start, run_dir):
             rate_hz=1e9 / result.period_ns,  # with sync = camera: the camera's rate
             ideal_time_s=follower.ideal_time_s(),
             acc=acc,
+            arrival_tolerance_mm=cfg.servo.arrival_tolerance_mm,
         )
+        if recorder is not None:  # the queued frames written: the counts are final
+            s["recording"] = recorder.close()
         try:
             log.write_summary(s)
             log.event(
@@ -318,14 +362,24 @@ def run_from_args(args) -> int:
             "run.acquire = 'operator' needs an operator: use python -m firmware_host console "
             "(a plain run finds the swimmer itself: run.acquire = 'auto')"
         )
-    return execute_and_report(cfg, args.path, args.out)
+    recorder = None
+    if getattr(args, "record_fps", None) is not None and not args.record:
+        raise ConfigError("--record-fps needs --record raw|overlay")
+    if getattr(args, "record", None):
+        from firmware_host.recording import RunRecorder
+
+        recorder = RunRecorder(args.record, cfg, get_path(args.path, cfg), args.record_fps)
+        print(recorder.plan(args.out))  # the size a minute; refused (exit 2) if it cannot fit
+    return execute_and_report(cfg, args.path, args.out, recorder=recorder)
 
 
-def execute_and_report(cfg: BenchConfig, path_name: str, out_root, *, console=None) -> int:
+def execute_and_report(
+    cfg: BenchConfig, path_name: str, out_root, *, console=None, recorder=None
+) -> int:
     """execute(), then the summary line, the run folder and the final line in words;
     returns the exit code (firmware_host.exit_codes). `run` and `console` both end here."""
     try:
-        s, run_dir, result = execute(cfg, path_name, out_root, console=console)
+        s, run_dir, result = execute(cfg, path_name, out_root, console=console, recorder=recorder)
     except LogLostError as e:
         if e.summary is not None:  # what could not be written is printed
             print(summary.one_line(e.summary))
@@ -336,6 +390,10 @@ def execute_and_report(cfg: BenchConfig, path_name: str, out_root, *, console=No
         print(exit_codes.final_line(code, f"{e} (state {e.state})"), file=sys.stderr)
         return int(code)
     print(summary.one_line(s))
+    if s.get("recording") is not None:
+        from firmware_host.recording import summary_line
+
+        print(summary_line(s["recording"]))
     print(f"run folder: {run_dir}")
     code = exit_codes.for_run(result.state.value, reason=result.reason, signal=result.signal)
     detail = result.reason or _stop_why(run_dir) or result.state.value

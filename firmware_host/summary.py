@@ -1,11 +1,15 @@
 """The figures of a run (summary.json), computed as the run goes.
 
 Definitions (README "Figures"):
-- rmsd_mm: RMS over the run's ticks of the distance from the *true* swimmer position to the
-  nearest point of the desired path (paper Fig. 11a); the estimate stands in on a real bench.
+- approach: from where the swimmer was put down to the path (firmware_host.approach): time_s
+  and distance_mm (swum) until it is first within servo.arrival_tolerance_mm of the path,
+  and start_distance_mm; 0 s and 0 mm for a swimmer put down on the path.
+- rmsd_mm: RMS over the run's ticks from the path's reaching on (after the approach) of the
+  distance from the *true* swimmer position to the nearest point of the desired path (paper
+  Fig. 11a); the estimate stands in on a real bench.
 - heading_rms_deg / heading_max_abs_deg: error of the true heading against the guidance's
-  desired heading, over the ticks that follow the path (phase "follow"); turn-in-place phases
-  at sharp corners are reported apart under "turn" (paper Fig. 11b).
+  desired heading, over the ticks that follow the path (phase "follow", after the approach);
+  turn-in-place phases at sharp corners are reported apart under "turn" (paper Fig. 11b).
 - ideal_time_s: path length / the model's speed at the nominal field; time_ratio: the run's
   time over it.
 - track_center_rms_mm: the tracker's measurement against where the body truly is in each
@@ -29,6 +33,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
+from firmware_host.approach import Approach
 from firmware_host.path_distance import PathDistance
 from firmware_host.quantiles import lerp, order_statistics, ranks_for
 from firmware_host.ticklog import (
@@ -41,7 +46,10 @@ from firmware_host.ticklog import (
     TICK_COLUMNS,
     TIMING_COLUMNS,
 )
+from servo import ServoParams
 
+# the path is reached within this of it (the follower's own tolerance at the path's end)
+ARRIVAL_TOLERANCE_MM = ServoParams().arrival_tolerance_mm
 _RUNNING = STATE_NAMES.index("RUNNING")  # the ticks that drove the coils
 _FOLLOW = PHASE_NAMES.index("follow")
 _TURN = PHASE_NAMES.index("turn")
@@ -141,7 +149,7 @@ class RunAccumulator:
     Memory: a few hundred floats, whatever the run's length. Not RT-safe: called from the
     log's spill, between ticks (a 32-row chunk: ~0.1 ms)."""
 
-    def __init__(self, path) -> None:
+    def __init__(self, path, arrival_tolerance_mm: float = ARRIVAL_TOLERANCE_MM) -> None:
         self.path = path
         self._dist = PathDistance(path) if path is not None else None  # indexed before the run
         self.n = 0
@@ -149,6 +157,7 @@ class RunAccumulator:
         # the estimate stands in for the truth until (unless) the truth is seen
         self.disp = {"true": _Sum(), "est": _Sum()}
         self.herr = {"true": _Sum(), "est": _Sum()}
+        self.approach = {src: Approach(arrival_tolerance_mm) for src in ("true", "est")}
         self.follow_any = False
         self.track = _Sum()
         self.lost = 0.0
@@ -171,15 +180,22 @@ class RunAccumulator:
         running = col["state"] == _RUNNING
         phase = col["phase"]
         follow = running & (phase == _FOLLOW)
-        self.follow_any |= bool(follow.any())
         herr = {}
         for src in ("true", "est") if not self.truth_seen else ("true",):
             x, y = col[f"{src}_x_mm"], col[f"{src}_y_mm"]
-            ok = running & np.isfinite(x)
-            if ok.any():
-                self.disp[src].add(self._dist(x[ok], y[ok]))
+            ok = np.flatnonzero(running & np.isfinite(x))
+            on_path = np.zeros(len(rows), dtype=bool)  # the approach is done at these ticks
+            if ok.size:
+                d = self._dist(x[ok], y[ok])
+                k = self.approach[src].feed(col["t_ns"][ok], x[ok], y[ok], d)
+                if k is not None:  # the path's figures start where the path is reached
+                    on_path[ok[k] :] = True
+                    self.disp[src].add(d[k:])
+            elif self.approach[src].reached:
+                on_path[:] = True
             herr[src] = np.abs(_wrap_deg(col["ref_heading_deg"] - col[f"{src}_heading_deg"]))
-            self.herr[src].add(herr[src][follow])
+            self.herr[src].add(herr[src][follow & on_path])
+            self.follow_any |= bool((follow & on_path).any())
         self._add_turns(phase == _TURN, herr)
         fx, fy = col["frame_true_x_mm"], col["frame_true_y_mm"]
         m = np.isfinite(fx) & np.isfinite(col["meas_x_mm"])
@@ -345,6 +361,7 @@ def compute(
     rate_hz: float,
     ideal_time_s: float,
     acc: RunAccumulator | None = None,
+    arrival_tolerance_mm: float = ARRIVAL_TOLERANCE_MM,
 ) -> dict:
     """summary.json's figures of a finished run (a firmware_host.loop.LoopResult).
 
@@ -353,12 +370,12 @@ def compute(
     t, tm = result.ticks, result.timing
     source = lambda: _table_chunks(t, tm)  # noqa: E731
     if acc is None or acc.n != t.n:
-        acc = RunAccumulator(path)
+        acc = RunAccumulator(path, arrival_tolerance_mm)
         try:
             for rows in source():
                 acc(rows)
         except LookupError:  # rows lost: the figures of the rows still there (col: NaN)
-            acc = RunAccumulator(path)
+            acc = RunAccumulator(path, arrival_tolerance_mm)
             for rows in _table_chunks(_Cols(t), _Cols(tm)):
                 acc(rows)
     acc.finish()
@@ -381,6 +398,7 @@ def compute(
         "time_ratio": round(sim_time_s / ideal_s, 4) if result.completed else None,
         "final_state": result.state.value,
         "safe_reason": result.reason,
+        "approach": acc.approach[src].figures(),
         "rmsd_mm": round(disp.rms(), 4),
         "displacement_max_mm": round(disp.max(), 4),
         "heading_rms_deg": round(herr.rms(), 4),

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from hal.messages import wrap_angle
 from hal.params import param, section
 
 
@@ -150,6 +151,21 @@ class SimParams:
         "highest carrier frequency the simulated DAQ accepts (like nidaq.f_max_hz); the "
         "per-axis current limits are the [coils] i_max_amp_*",
     )
+    # Where the swimmer is put down, as a lab puts it: off the path's start by start_offset_mm
+    # in the direction start_offset_deg, facing start_heading_deg; both angles from the
+    # path's start direction, turning as the world frame does (towards +y, i.e. clockwise in
+    # the image: 90 = to the right of travel). 0, 0, 0: exactly on the start (start_pose_on)
+    start_offset_mm: float = param(
+        0.0, "mm", 0.0, 100.0, "swimmer placed this far from the path's start (0: on it)"
+    )
+    start_offset_deg: float = param(
+        0.0, "deg", -360.0, 360.0,
+        "direction of the start offset, from the path's start direction (90: right of travel)",
+    )  # fmt: skip
+    start_heading_deg: float = param(
+        0.0, "deg", -360.0, 360.0,
+        "the swimmer's heading at the start, from the path's start direction (0: along it)",
+    )  # fmt: skip
     swimmer: SwimmerParams = section(SwimmerParams)
     disturbance: DisturbanceParams = section(DisturbanceParams)
     camera: SimCameraParams = section(SimCameraParams)
@@ -164,3 +180,15 @@ class SimParams:
     @property
     def physics_dt_ns(self) -> int:
         return round(self.physics_dt_ms * 1_000_000)
+
+    def start_pose_on(self, path_start: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The swimmer's start (x_mm, y_mm, heading_rad) for a path starting at path_start
+        (x_mm, y_mm, heading_rad): path_start itself unless start_offset_* / start_heading_deg
+        move it. Not RT-safe (start-up only)."""
+        x0, y0, g = path_start
+        if self.start_offset_mm == 0.0 and self.start_heading_deg == 0.0:
+            return (x0, y0, g)  # bit for bit today's start: a run on the path is unchanged
+        a = g + math.radians(self.start_offset_deg)
+        h = g + math.radians(self.start_heading_deg)
+        r = self.start_offset_mm
+        return (x0 + r * math.cos(a), y0 + r * math.sin(a), wrap_angle(h))

@@ -80,10 +80,13 @@ class FrameRecorder:
         self._thread = threading.Thread(target=self._run, name="frame-recorder", daemon=True)
         self._thread.start()
 
-    def put(self, frame: Frame) -> bool:
-        """Queue a frame for writing; False (counted) if the writer is behind. RT-safe."""
+    def put(self, frame: Frame, block: bool = False) -> bool:
+        """Queue a frame for writing; False (counted) if the writer is behind. RT-safe.
+
+        block=True waits for room instead (not RT-safe): on a virtual clock, where no
+        deadline is kept, every frame is recorded."""
         try:
-            self._queue.put_nowait(frame)
+            self._queue.put(frame, block=block)
             return True
         except queue.Full:
             self.stats.not_recorded += 1

@@ -57,6 +57,7 @@ def _recorded_table(n: int, seed: int = 5) -> np.ndarray:
     rng = np.random.default_rng(seed)
     r = np.full((n, N_FIELDS), np.nan)
     r[:, IDX["tick"]] = np.arange(n)
+    r[:, IDX["t_ns"]] = np.arange(n) * 5_000_000  # 200 Hz
     r[:, IDX["state"]] = RUNNING
     r[-40:, IDX["state"]] = SAFE
     phase = np.full(n, PHASE_NAMES.index("follow"), dtype=float)
@@ -118,9 +119,16 @@ def _reference(cols: dict, path, rate_hz: float) -> dict:
 
     x, y, hd = cols["true_x_mm"], cols["true_y_mm"], cols["true_heading_deg"]
     ok = running & np.isfinite(x)
-    disp = np.array([path.distance_to(a, b) for a, b in zip(x[ok], y[ok], strict=True)])
+    d = np.full(len(x), np.nan)
+    d[ok] = [path.distance_to(a, b) for a, b in zip(x[ok], y[ok], strict=True)]
+    # the approach: up to the first running tick within 1 mm (the arrival tolerance) of the
+    # path; the path's figures from that tick on
+    first, reach = np.flatnonzero(ok)[0], np.flatnonzero(ok & (d <= 1.0))[0]
+    on = np.arange(len(x)) >= reach
+    disp = d[ok & on]
+    swum = np.flatnonzero(ok)[np.flatnonzero(ok) <= reach]
     herr = (cols["ref_heading_deg"] - hd + 180.0) % 360.0 - 180.0
-    follow = running & (cols["phase"] == 0)
+    follow = running & (cols["phase"] == 0) & on
     turn = cols["phase"] == 1
     spans, start = [], None
     for i, p in enumerate(turn):
@@ -137,6 +145,13 @@ def _reference(cols: dict, path, rate_hz: float) -> dict:
         cols["meas_y_mm"][m] - cols["frame_true_y_mm"][m],
     )
     return {
+        "approach": {
+            "reached": True,
+            "time_s": round((cols["t_ns"][reach] - cols["t_ns"][first]) / 1e9, 3),
+            "distance_mm": round(float(np.hypot(np.diff(x[swum]), np.diff(y[swum])).sum()), 3),
+            "start_distance_mm": round(float(d[first]), 3),
+            "tolerance_mm": 1.0,
+        },
         "rmsd_mm": round(rms(disp), 4),
         "displacement_max_mm": round(float(disp.max()), 4),
         "heading_rms_deg": round(rms(herr[follow]), 4),
@@ -184,6 +199,8 @@ def test_summary_streamed_through_the_log_equals_the_summary_of_the_full_table(t
     assert acc.n == 5000 and s["percentiles"] == "exact"
     ref = _reference({name: rows[:, i] for name, i in IDX.items()}, path, 200.0)
     assert ref["coil_sense"]["x"]["pairs"] > 4000 and ref["turn"]["phases"] >= 8
+    # reached in the middle of a chunk, hundreds of ticks in: the approach spans chunks
+    assert 2.0 < ref["approach"]["time_s"] < 4.0 and ref["approach"]["start_distance_mm"] > 14
     assert {k: s[k] for k in ref} == ref
     # and the same numbers from the table alone (no accumulator: read back in chunks)
     s2 = summary.compute(result, path, seed=1, rate_hz=200.0, ideal_time_s=10.0)
@@ -224,6 +241,7 @@ def test_percentiles_are_null_not_wrong_when_the_log_lost_rows(tmp_path):
     assert math.isnan(s["stage_ms"]["tick"]["p50"]) and math.isnan(s["latency_ms"]["p99"])
     full = _reference({n: rows[:, i] for n, i in IDX.items()}, path, 200.0)
     # everything the stream keeps is still exact: rmsd, heading, turns, maxima
-    for k in ("rmsd_mm", "heading_rms_deg", "turn", "track_center_rms_mm", "track_lost_frames"):
+    for k in ("approach", "rmsd_mm", "heading_rms_deg", "turn", "track_center_rms_mm",
+              "track_lost_frames"):  # fmt: skip
         assert s[k] == full[k]
     assert s["stage_ms"]["tick"]["max"] == full["stage_ms"]["tick"]["max"]
