@@ -25,8 +25,8 @@ EXIT_OK, EXIT_FAULT, EXIT_USAGE = ExitCode.COMPLETED, ExitCode.FAULT, ExitCode.B
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, not a usage dump
-        print(f"firmware_host: {message}", file=sys.stderr)
+    def error(self, message: str):  # one line, not a usage dump, saying what it was
+        print(f"firmware_host: {final_line(EXIT_USAGE, message)}", file=sys.stderr)
         raise SystemExit(EXIT_USAGE)
 
 
@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_from_args(args)
     except ConfigError as e:
-        print(f"firmware_host: {_one_line(str(e))}", file=sys.stderr)
+        print(f"firmware_host: {final_line(EXIT_USAGE, _one_line(str(e)))}", file=sys.stderr)
         return int(EXIT_USAGE)
     except KeyboardInterrupt:  # Ctrl-C before the loop took over its signals: nothing live
         print(final_line(ExitCode.OPERATOR_STOP, "interrupted before the run"), file=sys.stderr)

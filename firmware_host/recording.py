@@ -176,7 +176,7 @@ class RunRecorder:
         path,
         record_fps_hz: float | None = None,
         *,
-        free_bytes: Callable[[Path], int] = disk_free_bytes,
+        free_bytes: Callable[[Path], int] | None = None,
     ) -> None:
         if mode not in MODES:
             raise ConfigError(f"--record {mode!r}: one of {', '.join(MODES)}")
@@ -189,7 +189,7 @@ class RunRecorder:
         self.fps_hz = min(fps, self.geometry.fps_hz)  # never more frames than the camera's
         # the virtual clock keeps no deadline: wait for the writer, record every frame
         self.block = cfg.run.backend == "sim" and not cfg.run.realtime
-        self.free_bytes = free_bytes
+        self.free_bytes = free_bytes  # None: the disk's own (disk_free_bytes)
         self.fourcc, self.suffix, self.format_note = "Y800", ".avi", ""
         self._writer: FrameRecorder | OverlayWriter | None = None
         self._t0_ns: int | None = None
@@ -205,7 +205,7 @@ class RunRecorder:
         g = self.geometry
         per_min = g.width_px * g.height_px * self.fps_hz * 60.0 * CODEC_RATIO["raw"]
         dur_s = self.cfg.run.duration_s
-        free = int(self.free_bytes(Path(out_root)))
+        free = int((self.free_bytes or disk_free_bytes)(Path(out_root)))
         return SizeEstimate(per_min, per_min * dur_s / 60.0, free, dur_s)
 
     def plan(self, out_root: str | Path) -> str:

@@ -34,6 +34,9 @@ def runs(sim_runs):
 def test_reference_scenario_completes_the_path_within_the_issue_bounds(runs, path):
     s, run_dir, result = runs[path]
     assert s["completed"] and s["final_state"] == "STOPPED"
+    # put down on the path: no approach, so the path's figures are those of every tick
+    assert s["approach"]["reached"] and s["approach"]["time_s"] == 0.0
+    assert s["approach"]["distance_mm"] == 0.0
     assert s["rmsd_mm"] < 1.5
     assert s["heading_rms_deg"] < 10.0
     assert s["track_lost_frames"] == 0
