@@ -228,6 +228,8 @@ class RunRecorder:
             self.fourcc, self.suffix, self.format_note = pick_overlay_format(out_root)
         except (RecordingError, ImportError) as e:
             raise ConfigError(f"--record overlay: {e}") from None
+        except OSError as e:  # --out cannot be made or written
+            raise ConfigError(f"--record overlay: cannot write in --out {out_root}: {e}") from None
         return f"record overlay: {what}{assumed}: {self.format_note}"
 
     def open(self, run_dir: Path) -> None:
