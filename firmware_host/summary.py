@@ -436,8 +436,11 @@ def compute(
 
 def one_line(s: dict) -> str:
     st = s["stage_ms"]["tick"]
+    a = s.get("approach") or {}
+    # said only when there was one (a start off the path): the rmsd is after it
+    approach = f"approach {a['time_s']} s over {a['distance_mm']} mm, " if a.get("time_s") else ""
     return (
-        f"path {s['path']}: completed={s['completed']} in {s['sim_time_s']} s, "
+        f"path {s['path']}: completed={s['completed']} in {s['sim_time_s']} s, {approach}"
         f"rmsd {s['rmsd_mm']} mm, heading rms {s['heading_rms_deg']} deg "
         f"(max {s['heading_max_abs_deg']}), tracker rms {s['track_center_rms_mm']} mm, "
         f"lost {s['track_lost_frames']}, tick p50/p99 {st['p50']}/{st['p99']} ms, "

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from firmware_host import session
+from firmware_host import session, summary
 from firmware_host.cli import main
 
 CFG = "configs/sim.toml"
@@ -51,6 +51,8 @@ def test_the_approach_is_reported_apart_from_the_path_figures(offset_run):
     # the path's own figures, from its reaching on: as for a start on the path (< 1.5 mm)
     assert s["rmsd_mm"] < 0.5 and s["displacement_max_mm"] < 2.0
     assert s["heading_rms_deg"] < 5.0
+    line = summary.one_line(s)
+    assert f"approach {a['time_s']} s over {a['distance_mm']} mm, rmsd {s['rmsd_mm']}" in line
 
 
 def test_a_start_outside_the_region_is_bad_input_and_nothing_starts(tmp_path, capsys):
