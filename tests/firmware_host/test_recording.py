@@ -187,3 +187,32 @@ def test_a_bad_record_mode_or_rate_is_bad_input():
         _recorder("mp4")
     with pytest.raises(ConfigError, match="--record-fps"):
         _recorder("raw", record_fps_hz=0.0)
+
+
+def test_raw_on_the_virtual_clock_is_every_frame_lossless_in_seq_order(tmp_path):
+    import cv2
+
+    cfg = session.resolve_config(CFG, [*SMALL, "run.duration_s=0.3"])
+    rec = RunRecorder("raw", cfg, session.get_path("O", cfg))
+    assert "320 x 256 Mono8 at 100 frames/s" in rec.plan(tmp_path)
+    seen = {}
+    publish = rec.publish
+
+    def keep(record, image):  # the frames exactly as the loop handed them over
+        if image is not None:
+            seen[int(record[IDX["frame_seq"]])] = image.copy()
+        publish(record, image)
+
+    rec.publish = keep
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(session.plots, "write_all", lambda *a, **k: None)  # not under test
+        s, run_dir, _ = session.execute(cfg, "O", tmp_path, recorder=rec)
+    r = s["recording"]
+    assert r["file"] == "rec.avi" and r["frames"] == len(seen) >= 28 and r["dropped"] == 0
+    rows = list(csv.DictReader(open(run_dir / "rec.csv")))
+    assert [int(row["seq"]) for row in rows] == sorted(seen)
+    cap = cv2.VideoCapture(str(run_dir / "rec.avi"))
+    for row in rows:
+        ok, img = cap.read()
+        assert ok and np.array_equal(img[:, :, 0], seen[int(row["seq"])])  # lossless
+    cap.release()

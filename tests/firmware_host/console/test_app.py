@@ -142,8 +142,14 @@ def test_console_run_on_the_sim_starts_on_command_and_ctrl_c_stops_both(tmp_path
         assert "ARMED" in states and states[-1] == "RUNNING"
         proc.send_signal(signal.SIGINT)
         rest = proc.communicate(timeout=60)[0]
-        assert proc.returncode is not None
+        # an operator's stop, said in words on the last line (firmware_host.exit_codes)
+        assert proc.returncode == 3
         assert "run folder:" in rest
+        assert (
+            rest.strip()
+            .splitlines()[-1]
+            .startswith("exit 3: operator stop (coils at zero): signal SIGINT")
+        )
     finally:
         if proc.poll() is None:
             proc.kill()
