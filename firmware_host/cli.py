@@ -16,6 +16,7 @@ precedence). A run's last line says in words which it was.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 from firmware_host.config import ConfigError
@@ -77,8 +78,28 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM before the loop took its signals: an operator's stop, as Ctrl-C is."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    try:  # until the loop installs its own (and after it gives them back)
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: the caller handles signals
+        old_term = None
+    try:
+        return _main(args)
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _main(args) -> int:
     try:
         if args.cmd == "params":
             from firmware_host import config
@@ -104,8 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"firmware_host: {final_line(EXIT_USAGE, _one_line(str(e)))}", file=sys.stderr)
         return int(EXIT_USAGE)
-    except KeyboardInterrupt:  # Ctrl-C before the loop took over its signals: nothing live
-        print(final_line(ExitCode.OPERATOR_STOP, "interrupted before the run"), file=sys.stderr)
+    except KeyboardInterrupt as e:  # Ctrl-C before the loop took over its signals: nothing live
+        what = "SIGTERM" if isinstance(e, _Terminated) else "interrupted"
+        print(final_line(ExitCode.OPERATOR_STOP, f"{what} before the run"), file=sys.stderr)
         return int(ExitCode.OPERATOR_STOP)
 
 
