@@ -253,7 +253,10 @@ class RunRecorder:
         w = self._writer
         if frame_image is None or w is None:
             return
-        t_ns = int(record[IDX["frame_t_ns"]])
+        t, seq = record[IDX["frame_t_ns"]], record[IDX["frame_seq"]]
+        if not (math.isfinite(t) and math.isfinite(seq)):  # the frame is not this tick's
+            return
+        t_ns = int(t)
         if self._t0_ns is None:
             self._t0_ns = t_ns
         # one frame per 1/F s of capture time (the 1e-6: a frame exactly on the grid counts)
@@ -264,7 +267,7 @@ class RunRecorder:
         self.offered += 1
         image = np.array(frame_image, copy=True)  # the camera may reuse its buffer
         if isinstance(w, FrameRecorder):
-            ok = w.put(Frame(image, t_ns, int(record[IDX["frame_seq"]])), block=self.block)
+            ok = w.put(Frame(image, t_ns, int(seq)), block=self.block)
         else:
             ok = w.put((image, record.copy()), block=self.block)
         if not ok:

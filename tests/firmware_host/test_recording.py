@@ -216,3 +216,17 @@ def test_raw_on_the_virtual_clock_is_every_frame_lossless_in_seq_order(tmp_path)
         ok, img = cap.read()
         assert ok and np.array_equal(img[:, :, 0], seen[int(row["seq"])])  # lossless
     cap.release()
+
+
+def test_a_frame_not_of_this_tick_and_frames_between_record_slots_are_not_recorded(tmp_path):
+    rec = _recorder("raw", SMALL, record_fps_hz=25.0)  # one frame of every 4 at 100 fps
+    rec.plan(tmp_path)
+    rec.open(tmp_path)
+    image = np.zeros((256, 320), np.uint8)
+    rec.publish(_record(), image)  # the start-up's frame: no seq, no time in this record
+    for k in range(12):
+        rec.publish(_record(frame_t_ns=k * 10_000_000, frame_seq=k), image)
+    r = rec.close()
+    assert rec.offered == 3 and r["frames"] == 3 and r["fps"] == 25.0
+    rows = list(csv.DictReader(open(tmp_path / "rec.csv")))
+    assert [int(row["seq"]) for row in rows] == [0, 4, 8]
