@@ -7,8 +7,8 @@ line of text (sim time, state, phase, B, f). Everything comes from the tick's re
 of firmware_host.ticklog.RECORD_DTYPE) and the camera map (mm -> px), so a recorded run and
 its ticks.csv show the same numbers.
 
-Not RT-safe: drawn on the recording's writer thread (firmware_host.recording), never in the
-loop's tick.
+Not RT-safe: drawn in the recorder process (firmware_host.recorder_process), never in the
+loop's process.
 """
 
 from __future__ import annotations
@@ -39,14 +39,16 @@ def path_px(path, camera_map: CameraCalibration) -> np.ndarray:
 
 
 class OverlayPainter:
-    """Draws the overlay on successive frames; keeps the trail of estimates between them."""
+    """Draws the overlay on successive frames; keeps the trail of estimates between them.
+    `path_points_px`: the path as path_px() gives it (the loop computes it, the recorder
+    process draws it)."""
 
-    def __init__(self, path, camera_map: CameraCalibration) -> None:
+    def __init__(self, path_points_px: np.ndarray, camera_map: CameraCalibration) -> None:
         import cv2  # the recording's own dependency (firmware_host.recording checks it)
 
         self._cv2 = cv2
         self.cam = camera_map
-        self.path_px = path_px(path, camera_map)
+        self.path_px = np.asarray(path_points_px, np.int32).reshape(-1, 1, 2)
         self._trail: list[tuple[int, int]] = []
 
     def _px(self, x_mm: float, y_mm: float) -> tuple[int, int]:

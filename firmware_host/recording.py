@@ -1,4 +1,5 @@
-"""`run --record raw|overlay`: the run's frames recorded as the loop goes.
+"""`run --record raw|overlay`: the run's frames recorded as the loop goes, encoded in a
+recorder process (firmware_host.recorder_process): the loop process never encodes an image.
 
     raw      every frame, lossless, with the project's recorder (hal.backends.recording's
              FrameRecorder, as tools.record and the console's Record): rec.avi (Y800 for
@@ -9,11 +10,16 @@
              OpenCV cannot write MP4; which one is tried at start and said; + overlay.csv.
 
 The loop hands the recorder each new frame with the tick's record, between ticks (a
-RecordSink: firmware_host.loop._publish). publish() copies the image and queues it to the
-writer thread through a bounded queue: on the wall clock a full queue drops the frame
-(counted, reported in summary.json "recording") and never blocks the tick; on the virtual
-clock it waits, so every frame is recorded. --record-fps F keeps one frame per 1/F s of
-capture time (default: the camera's rate, every frame).
+RecordSink: firmware_host.loop._publish). publish() copies the record into the record ring
+and the image into a slot of the frame ring (the console's shared-memory rings,
+firmware_host.console.ring), and nothing else. The recorder process, started by open() and
+ended and joined by close(), reads them with the console's ring reader and encodes. On the
+wall clock publish() never waits: a frame the recorder had not taken before the ring came
+round to its slot again is lost, counted from the ring's own words (published - taken) as
+"dropped". On the virtual clock it waits before writing a slot until the recorder has acked
+room, so every frame is recorded; a recorder that dies or takes nothing for STALL_S fails
+the recording (said in summary.json "recording"), never the run. --record-fps F keeps one
+frame per 1/F s of capture time (default: the camera's rate, every frame).
 
 Before a raw recording, plan() says its size per minute and refuses (ConfigError: bad
 input, exit 2, nothing started) when the disk under --out cannot hold run.duration_s of it.
@@ -21,28 +27,31 @@ input, exit 2, nothing started) when the disk under --out cannot hold run.durati
 
 from __future__ import annotations
 
+import json
 import math
-import queue
-import threading
+import os
+import select
+import subprocess
+import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from firmware_host.config import ConfigError
 from firmware_host.console.recorder import CODEC_RATIO, SizeEstimate, disk_free_bytes
+from firmware_host.console.ring import FrameRing, RecordRing, frame_slots
 from firmware_host.ticklog import IDX
-from hal.backends.recording import FrameRecorder, RecordingError
-from hal.messages import Frame
+from hal.backends.recording import RecordingError
 
 MODES = ("raw", "overlay")
 # (fourcc, suffix), tried in order: MP4 plays everywhere; Motion JPEG in an AVI is in every
 # OpenCV build (its own encoder, no FFmpeg needed)
 OVERLAY_FORMATS: tuple[tuple[str, str], ...] = (("mp4v", ".mp4"), ("MJPG", ".avi"))
-QUEUE_FRAMES = 64  # frames held for the writer: 84 MB at 1280 x 1024 Mono8
-_STOP = object()
+START_S = 30.0  # the recorder process's start (imports, files opened): then it has failed
+STALL_S = 30.0  # virtual clock: the loop waits this long for one frame's room, then fails
+CLOSE_S = 60.0  # the drain at the end (at most a ring and a writer queue of frames)
 
 
 @dataclass(frozen=True)
@@ -101,71 +110,6 @@ def pick_overlay_format(
     raise RecordingError(f"OpenCV can write none of {', '.join(failed)}")
 
 
-class OverlayWriter:
-    """The overlay video on a writer thread: draws (firmware_host.overlay) and encodes each
-    queued (image, record), and one CSV row per frame written (frame, seq, t_ns)."""
-
-    def __init__(self, stem: Path, fps_hz: float, fourcc: str, suffix: str, painter) -> None:
-        self.video_path = stem.with_suffix(suffix)
-        self.csv_path = stem.with_suffix(".csv")
-        self.fps_hz, self.fourcc, self.painter = fps_hz, fourcc, painter
-        self.written = self.not_recorded = 0
-        self.last_error: str | None = None
-        self._queue: queue.Queue[Any] = queue.Queue(maxsize=QUEUE_FRAMES)
-        self._thread: threading.Thread | None = None
-        self._writer: Any = None
-        self._csv: Any = None
-
-    def open(self) -> None:
-        """The CSV, and the writer thread (the video opens at the first frame). Not RT-safe."""
-        self._csv = open(self.csv_path, "w", newline="")
-        self._csv.write("frame,seq,t_ns\n")
-        self._thread = threading.Thread(target=self._run, name="overlay-writer", daemon=True)
-        self._thread.start()
-
-    def put(self, item: tuple[np.ndarray, np.ndarray], block: bool) -> bool:
-        try:
-            self._queue.put(item, block=block)
-            return True
-        except queue.Full:
-            self.not_recorded += 1
-            return False
-
-    def close(self) -> None:
-        """What is queued is written, then both files closed. Not RT-safe."""
-        if self._thread is not None:
-            self._queue.put(_STOP)
-            self._thread.join()
-            self._thread = None
-        if self._writer is not None:
-            self._writer.release()
-            self._writer = None
-        if self._csv is not None:
-            self._csv.close()
-            self._csv = None
-
-    def _run(self) -> None:
-        import cv2
-
-        while (item := self._queue.get()) is not _STOP:
-            image, rec = item
-            try:
-                out = self.painter.draw(image, rec)
-                if self._writer is None:
-                    h, w = out.shape[:2]
-                    code = cv2.VideoWriter_fourcc(*self.fourcc)
-                    self._writer = cv2.VideoWriter(str(self.video_path), code, self.fps_hz, (w, h))
-                    if not self._writer.isOpened():
-                        raise RecordingError(f"OpenCV can not write {self.fourcc} here")
-                self._writer.write(out)
-                seq, t_ns = int(rec[IDX["frame_seq"]]), int(rec[IDX["frame_t_ns"]])
-                self._csv.write(f"{self.written},{seq},{t_ns}\n")
-                self.written += 1
-            except Exception as e:  # keep the frames that can be written
-                self.not_recorded += 1
-                self.last_error = f"{type(e).__name__}: {e}"
-
-
 class RunRecorder:
     """The RecordSink of `run --record` (plan, open, publish per tick, close)."""
 
@@ -191,11 +135,17 @@ class RunRecorder:
         self.block = cfg.run.backend == "sim" and not cfg.run.realtime
         self.free_bytes = free_bytes  # None: the disk's own (disk_free_bytes)
         self.fourcc, self.suffix, self.format_note = "Y800", ".avi", ""
-        self._writer: FrameRecorder | OverlayWriter | None = None
+        self._proc: subprocess.Popen | None = None
+        self._proc_code: int | None = None  # the recorder process's exit code, once joined
+        self._wake_r: int | None = None  # the recorder's byte after each pump; EOF: it ended
+        self.records: RecordRing | None = None
+        self.frames: FrameRing | None = None
+        self._stem: Path | None = None
         self._t0_ns: int | None = None
         self._slot = -1
         self.offered = 0  # frames the loop handed over that the record rate keeps
-        self.dropped = 0  # of those, not queued: the writer was behind (wall clock only)
+        self.not_sent = 0  # of those, not put in the ring: the recording had failed
+        self.failure: str | None = None  # why the recording failed (the run goes on)
         self._closed: dict | None = None
 
     # ---- before the run ------------------------------------------------------------------
@@ -233,25 +183,73 @@ class RunRecorder:
         return f"record overlay: {what}{assumed}: {self.format_note}"
 
     def open(self, run_dir: Path) -> None:
-        """The files in the run folder and the writer thread. Not RT-safe."""
-        stem = Path(run_dir) / ("rec" if self.mode == "raw" else "overlay")
-        if self.mode == "raw":
-            self._writer = FrameRecorder(stem, self.fps_hz, "raw", QUEUE_FRAMES)
-        else:
-            from firmware_host.overlay import OverlayPainter
+        """The rings, and the recorder process started on them. On the wall clock it returns
+        once the recorder has opened its files (raises RecordingError with its reason if it
+        could not); on the virtual clock at once. Not RT-safe."""
+        g = self.geometry
+        shape = (g.height_px, g.width_px)
+        if self.cfg.run.backend != "sim":
+            shape = (*shape, 3)  # a real camera may deliver colour: room for it, as the console
+        n_frames = frame_slots(self.fps_hz)
+        # one record per recorded frame, written just before it: the ring outlasts the frames
+        self.records = RecordRing.create(max(16, 2 * n_frames))
+        self.frames = FrameRing.create(shape, n_slots=n_frames)
+        self._stem = Path(run_dir) / ("rec" if self.mode == "raw" else "overlay")
+        wake_r, wake_w = os.pipe()
+        spec = {
+            "mode": self.mode,
+            "frames": self.frames.name,
+            "records": self.records.name,
+            "stem": str(self._stem),
+            "fps_hz": self.fps_hz,
+            "wake_fd": wake_w,
+            "fourcc": self.fourcc,
+            "suffix": self.suffix,
+        }
+        if self.mode == "overlay":
+            from firmware_host.overlay import path_px
 
-            painter = OverlayPainter(self.path, self.cfg.camera_map)
-            w = OverlayWriter(stem, self.fps_hz, self.fourcc, self.suffix, painter)
-            self._writer = w
-        self._writer.open()
+            cam = self.cfg.camera_map
+            spec["path_px"] = path_px(self.path, cam).reshape(-1, 2).tolist()
+            spec["camera_map"] = asdict(cam)
+        root = str(Path(__file__).resolve().parents[1])
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "firmware_host.recorder_process", "-"],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                pass_fds=(wake_w,),
+                env=env,
+            )
+        finally:
+            os.close(wake_w)  # the child's copy only: its end is the pipe's end
+        self._wake_r = wake_r
+        try:
+            self._proc.stdin.write(json.dumps(spec).encode() + b"\n")
+            self._proc.stdin.flush()
+        except BrokenPipeError:
+            pass  # it ended at once: said by its (missing) ready line
+        if self.block:
+            # the virtual clock: no frame is lost while it starts (the loop waits for room,
+            # and the recorder reads the ring from its first frame), so the loop's own
+            # start-up goes on meanwhile; a recorder that cannot open its files says why at
+            # close() and the recording has failed
+            return
+        said = _line(self._proc.stdout, START_S)
+        if not said.get("ready"):
+            why = said.get("error") or f"recorder process did not start in {START_S:g} s"
+            self._end_process()
+            raise RecordingError(why)
 
     # ---- between ticks -------------------------------------------------------------------
     def publish(self, record: np.ndarray, frame_image: np.ndarray | None) -> None:
         """A tick's record and its new frame (None: none this tick). RT-safe on the wall
-        clock (a copy of the frame and a non-blocking put; a full queue drops it, counted);
-        on the virtual clock it waits for the writer."""
-        w = self._writer
-        if frame_image is None or w is None:
+        clock: the record and the image copied into the rings, never a wait. On the virtual
+        clock it first waits for the recorder to ack room in the frame ring (not RT-safe)."""
+        frames = self.frames
+        if frame_image is None or frames is None:
             return
         t, seq = record[IDX["frame_t_ns"]], record[IDX["frame_seq"]]
         if not (math.isfinite(t) and math.isfinite(seq)):  # the frame is not this tick's
@@ -265,43 +263,119 @@ class RunRecorder:
             return
         self._slot = slot
         self.offered += 1
-        image = np.array(frame_image, copy=True)  # the camera may reuse its buffer
-        if isinstance(w, FrameRecorder):
-            ok = w.put(Frame(image, t_ns, int(seq)), block=self.block)
-        else:
-            ok = w.put((image, record.copy()), block=self.block)
-        if not ok:
-            self.dropped += 1
+        if self.failure is not None or (self.block and not self._wait_for_room()):
+            self.not_sent += 1
+            return
+        self.records.write(record)  # first: the recorder finds it when the frame arrives
+        tick = record[IDX["tick"]]
+        frames.write(frame_image, int(seq), t_ns, int(tick) if math.isfinite(tick) else 0)
+
+    def _wait_for_room(self) -> bool:
+        """Virtual clock: until the frame ring has a slot the recorder has read."""
+        return self.frames.room() > 0 or self._wait_until(self._has_room)
+
+    def _has_room(self) -> bool:
+        return self.frames.room() > 0
+
+    def _wait_until(self, done: Callable[[], bool]) -> bool:
+        """Wait until done(), woken by the recorder's byte after each pump that took frames.
+        False (and the recording failed) when the recorder ended or took nothing for
+        STALL_S. Not RT-safe."""
+        while not done():
+            ready, _, _ = select.select([self._wake_r], [], [], STALL_S)
+            if not ready:
+                self.failure = f"the recorder process took no frame for {STALL_S:g} s"
+                return False
+            if not os.read(self._wake_r, 4096):  # its end of the pipe closed: it is gone
+                code = self._proc.wait() if self._proc is not None else None
+                self.failure = f"the recorder process ended (exit code {code}) during the run"
+                return False
+        return True
 
     # ---- after the run -------------------------------------------------------------------
     def close(self) -> dict:
-        """Writes what is queued and closes the files (idempotent); summary.json's
-        "recording": mode, file, fps, frames written, dropped, and the format's note."""
+        """The recorder process drains the rings, closes the files and is joined (killed
+        after CLOSE_S); the rings are unlinked. Idempotent; never raises. summary.json's
+        "recording": mode, file, fps, frames written, dropped, not written, and the format."""
         if self._closed is not None:
             return self._closed
-        w, self._writer = self._writer, None
-        if w is None:
-            return {"mode": self.mode, "file": None, "frames": 0, "dropped": 0}
-        if isinstance(w, FrameRecorder):
-            st = w.close()
-            written, failed, err = st.written, st.not_recorded, st.last_error
-            # FrameRecorder counts a full queue too: only the frames it failed to write
-            failed -= self.dropped
-        else:
-            w.close()
-            written, failed, err = w.written, w.not_recorded - self.dropped, w.last_error
+        frames, self.frames = self.frames, None
+        if frames is None:
+            self._end_process()
+            self._closed = {"mode": self.mode, "file": None, "frames": 0, "dropped": 0}
+            return self._closed
+        said = self._end_process()
+        if self._proc_code not in (0, None) and self.failure is None:
+            self.failure = f"the recorder process ended with exit code {self._proc_code}"
+        if "written" not in said and self.failure is None:
+            self.failure = said.get("error") or "the recorder process gave no report"
+        # the ring's words: what the loop published, what the recorder copied out
+        dropped = frames.count - frames.taken
+        not_written = said.get("failed", 0) + frames.dropped + self.not_sent
+        frames.close()
+        self.records.close()
+        self.records = None
         self._closed = {
             "mode": self.mode,
-            "file": w.video_path.name,
-            "csv": w.csv_path.name,
+            "file": self._stem.with_suffix(self.suffix).name,
+            "csv": self._stem.with_suffix(".csv").name,
             "fps": self.fps_hz,
             "format": self.format_note or f"{self.fourcc} {self.suffix}",
-            "frames": written,
-            "dropped": self.dropped,  # the writer was behind: never on the virtual clock
-            "failed": failed,  # queued but not written (an encoder error)
-            "error": err,
+            "frames": said.get("written", _csv_rows(self._stem.with_suffix(".csv"))),
+            "dropped": dropped,  # the recorder was behind: never on the virtual clock
+            "failed": not_written,  # kept by the record rate but not written
+            "error": self.failure or said.get("error"),
         }
         return self._closed
+
+    def _end_process(self) -> dict:
+        """stdin closed (the recorder's cue to drain and end), its report read, the process
+        joined; killed if it has not ended in CLOSE_S. Its report ({} if none)."""
+        proc, self._proc = self._proc, None
+        said: dict = {}
+        if proc is not None:
+            try:
+                proc.stdin.close()
+            except BrokenPipeError:
+                pass
+            said = _line(proc.stdout, CLOSE_S)
+            if said.get("ready"):  # not read at open (the virtual clock): the report next
+                said = _line(proc.stdout, CLOSE_S)
+            try:
+                proc.wait(timeout=CLOSE_S if said else 5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+                hung = f"the recorder process hung: killed after {CLOSE_S:g} s"
+                self.failure = self.failure or hung
+            proc.stdout.close()
+            self._proc_code = proc.returncode
+        if self._wake_r is not None:
+            os.close(self._wake_r)
+            self._wake_r = None
+        return said
+
+
+def _line(stream, timeout_s: float) -> dict:
+    """One JSON line from the recorder process ({} if none came in timeout_s or it ended)."""
+    ready, _, _ = select.select([stream], [], [], timeout_s)
+    if not ready:
+        return {}
+    line = stream.readline()
+    try:
+        return json.loads(line) if line.strip() else {}
+    except ValueError:
+        return {"error": f"the recorder process said {line[:80]!r}"}
+
+
+def _csv_rows(path: Path) -> int:
+    """Frames a recording's CSV lists (one row each, after the header): what was written
+    when the recorder process could not say."""
+    try:
+        with open(path, "rb") as f:
+            return max(0, sum(1 for _ in f) - 1)
+    except OSError:
+        return 0
 
 
 def summary_line(rec: dict) -> str:

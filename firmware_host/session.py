@@ -175,8 +175,9 @@ def execute(
     (a CommandSource), `.sink` (a RecordSink) and `.close()`, closed after the loop has
     zeroed the coils (firmware_host.console.app). The run is otherwise the same as `run`.
     `recorder`, when given, is a planned firmware_host.recording.RunRecorder (`run
-    --record`): opened in the run folder, handed every frame, closed after the loop; its
-    figures are summary.json's "recording".
+    --record`): opened in the run folder (its recorder process started), handed every
+    frame, closed after the loop (the process joined); its figures are summary.json's
+    "recording".
 
     Raises ConfigError (nothing started) for bad input, LogLostError when the coils were
     zeroed but the log could not be written."""
@@ -198,12 +199,12 @@ def execute(
     follower = PathFollower(cfg.servo, path, SpeedModel.from_params(cfg.servo.model))
     link = console(cfg, devices, run_dir, path) if console is not None else None
     if link is None and recorder is not None:
-        try:
+        loop = make_loop(cfg, devices, follower, log, sink=recorder, sink_records_frames=True)
+        try:  # the recorder process: ended and joined by recorder.close() on every path
             recorder.open(run_dir)
         except Exception as e:  # nothing opened yet but the recorder's own files
             recorder.close()
             raise RunFolderError(f"cannot record in the run folder {run_dir}: {e}") from None
-        loop = make_loop(cfg, devices, follower, log, sink=recorder, sink_records_frames=True)
     elif link is None:
         loop = make_loop(cfg, devices, follower, log)
     else:

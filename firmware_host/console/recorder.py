@@ -16,6 +16,12 @@ the ring's depth) or refused by the recorder's full queue is counted (`lost`) an
 the ack of RECORD off; it shows in the CSV as a gap in seq (a lost frame is known by the
 jump in ring index before the next frame read; one lost just before RECORD off, with no
 frame of the recording after it, is not counted). Not RT-safe: server side only.
+
+`run --record` (firmware_host.recorder_process) reads the ring with this same class in its
+own process: begin() with its writer (lossless rec.avi, or the overlay video), started(0),
+pump() until the loop ends, stop(); with block=True a full writer queue holds pump() (the
+ring, not the queue, is then where a late frame is lost), and every pump() acks how far it
+read (FrameRing.ack) so the loop on the virtual clock can wait for room.
 """
 
 from __future__ import annotations
@@ -71,8 +77,11 @@ class ConsoleRecorder:
         max_s: float,
         image_px: int,
         free_bytes: Callable[[Path], int] = disk_free_bytes,
+        *,
+        block: bool = False,
     ) -> None:
         self.frames = frames
+        self.block = block  # put() waits for the writer's queue instead of dropping
         self.run_dir = Path(run_dir)
         self.fps_hz = fps_hz
         self.max_s = max_s
@@ -85,6 +94,8 @@ class ConsoleRecorder:
         self.n = 0  # recordings started in this run
         self.on_tick: int | None = None  # None: prepared, the loop has not acked yet
         self.lost = 0  # frames of this recording overwritten in the ring before read
+        self.taken = 0  # frames of this recording copied out of the ring (acked)
+        self.closed_stats = None  # the writer's RecordingStats once stop() closed it
         self.first_t_ns: int | None = None
         self.last_t_ns: int | None = None
         self._next = 0  # the next frame-ring index to read
@@ -113,16 +124,23 @@ class ConsoleRecorder:
         if not est.fits:
             return False, f"record refused: {est.text()} under {self.run_dir}"
         self.n += 1
-        rec = FrameRecorder(self.run_dir / self.name, self.fps_hz, self.codec)
+        ok, why = self.begin(FrameRecorder(self.run_dir / self.name, self.fps_hz, self.codec))
+        return ok, f"{self.name}.avi: {est.text()}" if ok else why
+
+    def begin(self, rec, from_index: int | None = None) -> tuple[bool, str]:
+        """Open `rec` (a FrameRecorder, or a writer with its open / put / close / stats) and
+        take the frames published from now on (from ring index `from_index` when given: the
+        run's recorder takes every frame, some published before it started). (ok, why not)."""
         try:
             rec.open()
         except Exception as e:  # no OpenCV, a folder not writable: refused, said in words
             rec.close()
             return False, f"record refused: {type(e).__name__}: {e}"
-        self.rec, self.on_tick, self.lost = rec, None, 0
+        self.rec, self.on_tick, self.lost, self.taken = rec, None, 0, 0
         self.first_t_ns = self.last_t_ns = None
-        self._next = self._seen = self.frames.count  # a frame published from now may count
-        return True, f"{self.name}.avi: {est.text()}"
+        start = self.frames.count if from_index is None else from_index
+        self._next = self._seen = start  # a frame published from now may count
+        return True, ""
 
     def started(self, tick: int) -> None:
         """The loop applied RECORD on before the stages of `tick` (every frame of an earlier
@@ -144,13 +162,18 @@ class ConsoleRecorder:
         if self.rec is None or self.on_tick is None:
             return False
         got, self._next = self.frames.read_since(self._next)
+        mine = []
         for f in got:
             gap, self._seen = f.index - self._seen, f.index + 1
             if f.tick < self.on_tick or (before_tick is not None and f.tick >= before_tick):
                 continue  # not this recording's frame (the live view's, or after off)
             # overwritten unread: one frame a tick, so those of ticks on_tick .. f.tick - 1
             self.lost += min(gap, f.tick - self.on_tick)
-            if self.rec.put(Frame(f.image, f.t_ns, f.frame_seq)):  # else counted by it
+            mine.append(f)
+        self.taken += len(mine)
+        self.frames.ack(self._next, self.taken)  # copied out: their slots are free
+        for f in mine:
+            if self.rec.put(Frame(f.image, f.t_ns, f.frame_seq), block=self.block):
                 self.first_t_ns = f.t_ns if self.first_t_ns is None else self.first_t_ns
                 self.last_t_ns = f.t_ns
         return self.recorded_ns() >= round(self.max_s * 1e9)
@@ -168,7 +191,7 @@ class ConsoleRecorder:
             return "not recording"
         self.pump(before_tick=tick)
         rec, self.rec = self.rec, None
-        stats = rec.close()
+        stats = self.closed_stats = rec.close()
         lost = self.lost + stats.not_recorded
         text = f"{rec.video_path.name}: {stats.written} frames, {lost} lost"
         if stats.last_error:

@@ -18,6 +18,11 @@ frames of at most the configured image's bytes. F is sized so the server can fal
 a fraction of a second at the camera's rate while it records every frame (frame_slots()).
 Nothing is pickled; the loop side copies floats and bytes into preallocated views and
 allocates no buffers per call.
+
+One reader of the frame ring may ack (FrameRing.ack): it publishes how far it has read and
+how many frames it copied out, in two header words. A writer that must not lose a frame
+(`run --record` on the virtual clock) waits for room() before writing; every writer can count
+the frames that reader missed (published - taken) from the ring's own words.
 """
 
 from __future__ import annotations
@@ -30,10 +35,11 @@ import numpy as np
 from firmware_host.console import shm
 from firmware_host.ticklog import IDX, N_FIELDS
 
-_HDR_WORDS = 8  # magic, n_slots, width (fields or bytes), write count, spare
+_HDR_WORDS = 8  # magic, n_slots, width (fields or bytes), write count, reader's ack, spare
 _MAGIC_RECORDS = 0x5357494D52454331  # "SWIMREC1"
 _MAGIC_FRAMES = 0x5357494D46524D31  # "SWIMFRM1"
 _H_MAGIC, _H_SLOTS, _H_WIDTH, _H_COUNT = 0, 1, 2, 3
+_H_READ, _H_TAKEN = 4, 5  # frame ring: the acking reader's next index, frames it copied out
 _F_WORDS = 8  # per frame slot: seq word, frame_seq, t_ns, tick, h, w, channels, nbytes
 _F_SEQ, _F_FRAME_SEQ, _F_T_NS, _F_TICK, _F_H, _F_W, _F_C, _F_NBYTES = range(8)
 
@@ -247,10 +253,27 @@ class FrameRing:
         self._hdr[_H_COUNT] = n + 1
         return True
 
+    def room(self) -> int:
+        """Frames the writer may publish before the acking reader loses one (its read_since
+        skips the oldest slot, which may be mid-write: one slot is kept free). RT-safe: two
+        word loads."""
+        return self.n_slots - 1 - (self._count - int(self._hdr[_H_READ]))
+
+    @property
+    def taken(self) -> int:
+        """Frames the acking reader copied out so far (as it last acked)."""
+        return int(self._hdr[_H_TAKEN])
+
     # ---- reader (the server) ----------------------------------------------------------------
     @property
     def count(self) -> int:
         return int(self._hdr[_H_COUNT])
+
+    def ack(self, next_n: int, taken: int) -> None:
+        """The reader's progress for the writer: every slot before index next_n is free, and
+        `taken` frames were copied out in all. One reader acks (the recorder)."""
+        self._hdr[_H_TAKEN] = taken
+        self._hdr[_H_READ] = next_n  # last: room() never counts a slot not yet free
 
     def latest(self, after: int = 0) -> FrameCopy | None:
         """A copy of the newest complete frame if more than `after` frames were published

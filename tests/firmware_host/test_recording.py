@@ -1,11 +1,14 @@
 """`run --record raw|overlay`: the size said and checked before, every frame on the virtual
-clock, the overlay drawn where the path and the swimmer are, and drops (never a blocked
-tick) when the writer falls behind on the wall clock."""
+clock, the overlay drawn where the path and the swimmer are, drops (never a blocked tick)
+when the recorder process falls behind on the wall clock, a dead recorder never hanging the
+loop, and the recorder process joined at the end."""
 
 from __future__ import annotations
 
 import csv
 import json
+import os
+import signal
 import threading
 
 import numpy as np
@@ -116,7 +119,7 @@ def test_the_overlay_draws_the_path_the_box_the_reference_and_the_heading():
 
     cam = CameraCalibration(px_per_mm=5.0, u0_px=160.0, v0_px=128.0)
     path = session.get_path("O", session.resolve_config(CFG, []))
-    painter = overlay.OverlayPainter(path, cam)
+    painter = overlay.OverlayPainter(overlay.path_px(path, cam), cam)
     gray = np.full((256, 320), 128, np.uint8)
     x, y = path.point_at(0.0)  # the swimmer at the path's start, heading +y (down)
     rec = _record(
@@ -146,40 +149,57 @@ def test_the_overlay_draws_the_path_the_box_the_reference_and_the_heading():
     assert overlay.status_text(rec) == "t 1.50 s  RUNNING follow  B 60.0 G  f 11.0 Hz"
 
 
-def test_on_the_wall_clock_a_behind_writer_drops_frames_and_never_blocks_the_loop(tmp_path):
-    from firmware_host import recording
+def _publish(rec, k0, k1):
+    image = np.zeros((256, 320), np.uint8)
+    for k in range(k0, k1):
+        rec.publish(_record(frame_t_ns=k * 10_000_000, frame_seq=k, t_ns=k * 1e7, tick=k), image)
 
+
+def _in_thread(fn, *args) -> bool:
+    """fn(*args) ran to its end within 60 s (a wait that never ends fails, not hangs)."""
+    t = threading.Thread(target=fn, args=args, daemon=True)
+    t.start()
+    t.join(60.0)
+    return not t.is_alive()
+
+
+def test_on_the_wall_clock_a_stalled_recorder_drops_frames_and_never_blocks_the_loop(tmp_path):
     rec = _recorder("overlay", [*SMALL, "run.realtime=true"])
     assert not rec.block
     rec.plan(tmp_path)
     rec.open(tmp_path)
-    entered, release = threading.Event(), threading.Event()
-    painter = rec._writer.painter
-    real_draw = painter.draw
-
-    def stuck_draw(image, r):  # the encoder stalls (a busy disk) on the first frame
-        entered.set()
-        release.wait()
-        return real_draw(image, r)
-
-    painter.draw = stuck_draw
-    image = np.zeros((256, 320), np.uint8)
-
-    def publish(k0, k1):
-        for k in range(k0, k1):
-            rec.publish(_record(frame_t_ns=k * 10_000_000, frame_seq=k, t_ns=k * 1e7), image)
-
-    publish(0, 1)
-    assert entered.wait(60.0)  # the writer holds frame 0; the queue is empty
-    t = threading.Thread(target=publish, args=(1, 100))
-    t.start()
-    t.join(60.0)
-    assert not t.is_alive()  # 99 frames offered to a stalled writer: none waited
-    release.set()
+    proc = rec._proc
+    _publish(rec, 0, 1)
+    assert rec._wait_until(lambda: rec.frames.taken == 1)  # the recorder has frame 0
+    os.kill(proc.pid, signal.SIGSTOP)  # the recorder process stalls (a busy disk, a core)
+    os.waitpid(proc.pid, os.WUNTRACED)  # ... and is stopped before the loop goes on
+    assert _in_thread(_publish, rec, 1, 100)  # 99 frames to a stalled recorder: none waited
+    os.kill(proc.pid, signal.SIGCONT)
+    kept = rec.frames.n_slots - 1  # the ring's slots but the one that may be mid-write
+    assert kept == 31  # 0.32 s at 100 frames/s
     r = rec.close()
-    q = recording.QUEUE_FRAMES
-    assert r["frames"] == 1 + q and r["dropped"] == 99 - q and r["failed"] == 0
+    assert proc.returncode == 0  # joined
+    assert r["frames"] == 1 + kept and r["dropped"] == 99 - kept and r["failed"] == 0
     assert rec.offered == 100
+    rows = list(csv.DictReader(open(tmp_path / "overlay.csv")))
+    assert [int(row["seq"]) for row in rows] == [0, *range(100 - kept, 100)]
+
+
+def test_on_the_virtual_clock_a_dead_recorder_fails_the_recording_not_the_loop(tmp_path):
+    rec = _recorder("raw", SMALL)
+    assert rec.block
+    rec.plan(tmp_path)
+    rec.open(tmp_path)
+    proc = rec._proc
+    proc.kill()  # the recorder process dies before it took a frame
+    proc.wait()
+    # the loop waits for room only once the ring is full: then sees the recorder gone
+    assert _in_thread(_publish, rec, 0, 40)
+    slots = rec.frames.n_slots - 1  # frames the ring took before the loop had to wait
+    r = rec.close()
+    assert r["frames"] == 0 and r["dropped"] == slots and r["failed"] == 40 - slots
+    assert "recorder process ended (exit code -9)" in r["error"]
+    assert rec.close() is r  # idempotent
 
 
 def test_a_bad_record_mode_or_rate_is_bad_input():
@@ -224,9 +244,13 @@ def test_a_frame_not_of_this_tick_and_frames_between_record_slots_are_not_record
     rec.open(tmp_path)
     image = np.zeros((256, 320), np.uint8)
     rec.publish(_record(), image)  # the start-up's frame: no seq, no time in this record
-    for k in range(12):
+    # 10 frames kept: more than the ring's room (7 at 25 frames/s), published before the
+    # recorder process is up: the loop waits for it, woken by its first read
+    assert rec.frames.room() == 7
+    for k in range(40):
         rec.publish(_record(frame_t_ns=k * 10_000_000, frame_seq=k), image)
     r = rec.close()
-    assert rec.offered == 3 and r["frames"] == 3 and r["fps"] == 25.0
+    assert rec.offered == 10 and r["frames"] == 10 and r["fps"] == 25.0
+    assert r["dropped"] == 0 and r["error"] is None
     rows = list(csv.DictReader(open(tmp_path / "rec.csv")))
-    assert [int(row["seq"]) for row in rows] == [0, 4, 8]
+    assert [int(row["seq"]) for row in rows] == list(range(0, 40, 4))
