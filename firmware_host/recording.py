@@ -195,7 +195,7 @@ class RunRecorder:
         self.records = RecordRing.create(max(16, 2 * n_frames))
         self.frames = FrameRing.create(shape, n_slots=n_frames)
         self._stem = Path(run_dir) / ("rec" if self.mode == "raw" else "overlay")
-        wake_r, wake_w = os.pipe()
+        self._wake_r, wake_w = os.pipe()
         spec = {
             "mode": self.mode,
             "frames": self.frames.name,
@@ -225,7 +225,6 @@ class RunRecorder:
             )
         finally:
             os.close(wake_w)  # the child's copy only: its end is the pipe's end
-        self._wake_r = wake_r
         try:
             self._proc.stdin.write(json.dumps(spec).encode() + b"\n")
             self._proc.stdin.flush()
@@ -338,16 +337,15 @@ class RunRecorder:
                 proc.stdin.close()
             except BrokenPipeError:
                 pass
-            said = _line(proc.stdout, CLOSE_S)
-            if said.get("ready"):  # not read at open (the virtual clock): the report next
-                said = _line(proc.stdout, CLOSE_S)
-            try:
-                proc.wait(timeout=CLOSE_S if said else 5.0)
+            try:  # its report is one short line: it waits in the pipe, never blocks it
+                proc.wait(timeout=CLOSE_S)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
                 hung = f"the recorder process hung: killed after {CLOSE_S:g} s"
                 self.failure = self.failure or hung
+            for line in proc.stdout.read().splitlines():  # the ready line (virtual clock)
+                said.update(_parse(line))  # and the report
             proc.stdout.close()
             self._proc_code = proc.returncode
         if self._wake_r is not None:
@@ -359,9 +357,10 @@ class RunRecorder:
 def _line(stream, timeout_s: float) -> dict:
     """One JSON line from the recorder process ({} if none came in timeout_s or it ended)."""
     ready, _, _ = select.select([stream], [], [], timeout_s)
-    if not ready:
-        return {}
-    line = stream.readline()
+    return _parse(stream.readline()) if ready else {}
+
+
+def _parse(line: bytes) -> dict:
     try:
         return json.loads(line) if line.strip() else {}
     except ValueError:

@@ -211,3 +211,27 @@ def test_publish_copies_into_the_ring_without_new_buffers():
     finally:
         records.close()
         frames.close()
+
+
+def test_frame_ring_room_is_what_the_acking_reader_freed_less_the_slot_being_written():
+    ring = FrameRing.create((4, 5), n_slots=4)
+    reader = FrameRing.attach(ring.name)
+    try:
+        image = np.zeros((4, 5), np.uint8)
+        assert ring.room() == 3  # read_since skips the oldest slot, which may be mid-write
+        for k in range(3):
+            ring.write(image, frame_seq=k, t_ns=k, tick=k)
+        assert ring.room() == 0  # one more and the reader would lose frame 0
+        got, nxt = reader.read_since(0)
+        assert [f.frame_seq for f in got] == [0, 1, 2]  # at room 0 nothing is lost yet
+        reader.ack(nxt, len(got))
+        assert ring.room() == 3 and ring.taken == 3
+        for k in range(3, 9):  # the writer that does not wait: 3 frames past its room
+            ring.write(image, frame_seq=k, t_ns=k, tick=k)
+        got, nxt = reader.read_since(nxt)
+        reader.ack(nxt, 3 + len(got))
+        assert [f.frame_seq for f in got] == [6, 7, 8]
+        assert ring.count - ring.taken == 3  # the writer counts what the reader missed
+    finally:
+        reader.close()
+        ring.close()
