@@ -3,6 +3,7 @@
     run     --config FILE --path NAME --out DIR [--duration S] [--seed N] [--realtime]
             [--calibration FILE] [--set section.key=value ...] [--path-scale fit|mm]
             [--format csv|parquet|both] [--quiet]
+            [--record raw|overlay [--record-fps F]]
     doctor  --config FILE       check every configured device and driver, in plain words
     params  [--config FILE] [--json]   every config key with its default, unit and range
     console --config FILE [--port 8080] [--host H]   the loop and the operator console
@@ -16,6 +17,7 @@ precedence). A run's last line says in words which it was.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 from firmware_host.config import ConfigError
@@ -25,8 +27,8 @@ EXIT_OK, EXIT_FAULT, EXIT_USAGE = ExitCode.COMPLETED, ExitCode.FAULT, ExitCode.B
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, not a usage dump
-        print(f"firmware_host: {message}", file=sys.stderr)
+    def error(self, message: str):  # one line, not a usage dump, saying what it was
+        print(f"firmware_host: {final_line(EXIT_USAGE, message)}", file=sys.stderr)
         raise SystemExit(EXIT_USAGE)
 
 
@@ -58,6 +60,18 @@ def _parser() -> argparse.ArgumentParser:
     from firmware_host import run_options
 
     run_options.add_run_arguments(r)  # --path-scale, --format, --quiet
+    r.add_argument(
+        "--record",
+        choices=("raw", "overlay"),
+        help="record the frames into the run folder: raw (lossless rec.avi) or overlay "
+        "(overlay.mp4 for a talk: path, box, heading, reference drawn)",
+    )
+    r.add_argument(
+        "--record-fps",
+        type=float,
+        metavar="F",
+        help="frames a second recorded (default: the camera's rate, every frame)",
+    )
     dp = sub.add_parser("doctor", help="check every configured device and driver")
     dp.add_argument("--config", required=True, help="TOML config file (configs/bench.toml)")
     pp = sub.add_parser("params", help="list every config key with unit, default and range")
@@ -71,8 +85,28 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM before the loop took its signals: an operator's stop, as Ctrl-C is."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    try:  # until the loop installs its own (and after it gives them back)
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: the caller handles signals
+        old_term = None
+    try:
+        return _main(args)
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _main(args) -> int:
     try:
         if args.cmd == "params":
             from firmware_host import config
@@ -101,10 +135,11 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_from_args(args)
     except ConfigError as e:
-        print(f"firmware_host: {_one_line(str(e))}", file=sys.stderr)
+        print(f"firmware_host: {final_line(EXIT_USAGE, _one_line(str(e)))}", file=sys.stderr)
         return int(EXIT_USAGE)
-    except KeyboardInterrupt:  # Ctrl-C before the loop took over its signals: nothing live
-        print(final_line(ExitCode.OPERATOR_STOP, "interrupted before the run"), file=sys.stderr)
+    except KeyboardInterrupt as e:  # Ctrl-C before the loop took over its signals: nothing live
+        what = "SIGTERM" if isinstance(e, _Terminated) else "interrupted"
+        print(final_line(ExitCode.OPERATOR_STOP, f"{what} before the run"), file=sys.stderr)
         return int(ExitCode.OPERATOR_STOP)
 
 
