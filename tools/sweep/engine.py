@@ -125,8 +125,10 @@ def run_sweep(
     scheduler: str | None = None,
     progress: bool = True,
     echo: Callable[[str], None] = print,
+    client=None,
 ) -> tuple[dict[str, dict], SweepStats]:
-    """Every job not yet finished in OUT/results.jsonl, on Dask; returns (result of every job
+    """Every job not yet finished in OUT/results.jsonl, on Dask (`client`: one already
+    connected, else dask_client(workers, scheduler)); returns (result of every finished job
     by key, stats). An interrupted sweep (Ctrl-C) keeps what finished for the next rerun."""
     from distributed import as_completed
     from tqdm import tqdm
@@ -141,7 +143,8 @@ def run_sweep(
     if not todo:
         return results, stats
     cfg_abs = str(Path(config).resolve())
-    with dask_client(workers, scheduler, echo) as client:
+    given = contextlib.nullcontext(client) if client is not None else None
+    with given or dask_client(workers, scheduler, echo) as client:
         stats.workers = len(client.scheduler_info(n_workers=-1)["workers"])
         t0 = time.perf_counter_ns()
         futures = {
@@ -158,10 +161,10 @@ def run_sweep(
         try:
             for i, fut in enumerate(as_completed(futures), 1):
                 job = futures.pop(fut)
-                if fut.status == "finished":
+                try:
                     r = fut.result()
-                else:
-                    r = _error_result(job, out, fut.exception())
+                except Exception as e:  # KilledWorker (its workers died), a lost result
+                    r = _error_result(job, out, e)
                 results[job.key] = r = journal.append(log, r)
                 stats.executed += 1
                 stats.errors += r["status"] != "ok"

@@ -309,7 +309,8 @@ def parse(text: str) -> SweepSpec:
         max=tuple((k, _num(f"[success] max.{k}", v)) for k, v in bounds.items()),
     )
     rep = dict(data.get("report", {}))
-    rep_axes = tuple(rep.get("axes", [a.key for a in axes[:2]]))
+    default_axes = [a.key for a in axes[:2]] if len(axes) >= 2 else []  # none: no heatmap
+    rep_axes = tuple(rep.get("axes", default_axes))
     names = {a.key for a in axes}
     for k in rep_axes:
         if k not in names:

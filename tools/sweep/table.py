@@ -42,13 +42,16 @@ def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
 
 def failure_class(result: dict, verdict: str) -> str:
     """What kind of failure a run is, in a few words, numbers taken out so that runs of one
-    kind share it: 'error: KilledWorker', 'SAFE: tracker lost for # ms', 'path not
-    finished', 'rmsd_mm over 3'."""
+    kind share it: 'error: KilledWorker', 'SAFE: tracker lost for # ms', 'SAFE: start-up
+    failed: swimmer not found in the first frame', 'path not finished', 'rmsd_mm over 3'."""
     if result["status"] != "ok":
         return "error: " + (result.get("error") or "").split(":")[0]
     s = result["summary"] or {}
     if s.get("final_state") == "SAFE":
-        why = re.sub(r"\(.*?\)", "", s.get("safe_reason") or "").split(":")[0]
+        parts = re.sub(r"\(.*?\)", "", s.get("safe_reason") or "").split(":")
+        why = parts[0] + (
+            f":{parts[1]}" if len(parts) > 1 and not re.search(r"\d", parts[1]) else ""
+        )
         return "SAFE: " + re.sub(r"-?\d+(\.\d+)?", "#", why).strip()
     return verdict
 
