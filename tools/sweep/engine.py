@@ -80,7 +80,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo=p
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
-            dashboard_address=None,
+            dashboard_address="127.0.0.1:0",  # its HTTP server on loopback, any free port
             env=ONE_THREAD_ENV,
             silence_logs=logging.ERROR,
         )
