@@ -4,8 +4,9 @@ is stopped here, on every way out.
 1. A LocalCluster of 2 workers: three very short runs of path O; the table is complete, a run
    made twice gives the same row (timing columns aside), a rerun skips the finished runs.
 2. A separately started `dask scheduler` and two `dask worker` processes (subprocesses, a
-   free port): the sweep's command line against them; one worker is SIGKILLed in the middle
-   of a run, which is then retried on the other; the table is complete.
+   free port), the sweep connected by address; one worker is SIGKILLed in the middle of a
+   run, which is then retried on the other; the table is complete.
+3. The command line without a cluster: --check, the real bench refused, --report-only.
 
 One module: one pytest-xdist group (tests/conftest.py), so that the two clusters never run
 at once. Each run is 0.3 s of simulated time (~1-2 s of a core, most of it the plots).
@@ -16,17 +17,16 @@ from __future__ import annotations
 import csv
 import json
 import os
-import shutil
 import signal
 import socket
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
 
-from tools.sweep import engine, journal, plan, report, spec, table
+from tools.sweep import cli as sweep_cli
+from tools.sweep import engine, journal, plan, spec, table
 
 CONFIG = "configs/sim.toml"
 REPO = Path(__file__).resolve().parents[2]
@@ -99,13 +99,9 @@ def test_local_cluster_sweep_is_complete_deterministic_and_resumes(tmp_path, loc
     assert _deterministic(rows_b) == _deterministic(rows_a)  # run 1 made twice: the same row
     _, st_c = engine.run_sweep(jobs, CONFIG, b, client=local_client, progress=False)
     assert (st_c.executed, st_c.skipped) == (0, 3)
-
     table.write(rows_b, b)
-    rep = report.write(rows_b, jobs, s, CONFIG, b).read_text()
-    assert "Success: 3 of 3 (100.0 %)" in rep and (b / "heatmaps.png").stat().st_size > 0
-    assert jobs[1].command(CONFIG) in rep
     with open(b / "results.csv") as f:
-        assert len(list(csv.DictReader(f))) == 3
+        assert [int(r["run"]) for r in csv.DictReader(f)] == [0, 1, 2]
 
 
 def _free_port() -> int:
@@ -169,46 +165,64 @@ def _busy_worker(out: Path, done: set[str], pids: set[int]) -> tuple[str, int] |
 
 def test_external_cluster_worker_killed_mid_run_is_retried_on_the_other(tmp_path, external_cluster):
     addr, pids = external_cluster
+    s = spec.parse(_spec_text(3))
+    jobs = plan.make_plan(s, CONFIG)
+    out = tmp_path / "out"
+    said, done, killed = [], set(), []
+
+    def on_result(line: str) -> None:
+        """The sweep's line for each result (in the sweep's own thread): at the first that
+        finds a worker in the middle of a run, that worker is SIGKILLed."""
+        said.append(line)
+        done.add(line.split()[3].rstrip(":"))
+        if not killed:
+            busy = _busy_worker(out, done, set(pids.values()))
+            if busy is not None:
+                os.kill(busy[1], signal.SIGKILL)
+                killed.append(busy)
+
+    results, stats = engine.run_sweep(
+        jobs, CONFIG, out, scheduler=addr, progress=False, echo=on_result
+    )
+    text = "\n".join(said)
+    assert killed, text
+    assert not any(ln.startswith("note:") for ln in said)  # the scheduler retries once
+    assert (stats.executed, stats.errors, stats.workers) == (3, 0, 2), text
+    rows = table.rows(jobs, results, s)
+    assert [r["run"] for r in rows] == [0, 1, 2]
+    assert all(r["status"] == "ok" and r["exit_code"] == 0 for r in rows), text
+    key, dead_pid = killed[0]
+    victim = next(r for r in rows if r["key"] == key)
+    survivor = next(a for a, p in pids.items() if p != dead_pid)
+    assert victim["attempts"] == 2 and victim["worker"] == survivor
+    starts = (out / "runs" / key / "attempts").read_text().splitlines()
+    assert [ln.split()[-1] for ln in starts] == [str(dead_pid), str(pids[survivor])]
+    summary = json.loads((out / victim["run_dir"] / "summary.json").read_text())
+    assert summary["ticks"] == victim["ticks"] > 0  # the retry's own, complete run folder
+    assert len([p for p in (out / "runs" / key).iterdir() if p.is_dir()]) == 1
+
+
+def test_command_line_checks_refuses_and_reports_without_running(tmp_path, capsys):
     spec_path = tmp_path / "tiny.toml"
     spec_path.write_text(_spec_text(3))
-    out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "tools.sweep", "--config", CONFIG, "--spec", str(spec_path),
-           "--out", str(out), "--scheduler", addr, "--no-progress"]  # fmt: skip
-    err = open(tmp_path / "sweep.err", "w")
-    sweep = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
-    guard = threading.Timer(180, sweep.kill)  # a hung sweep fails the test, never hangs it
-    guard.start()
-    lines, done, killed = [], set(), None
-    try:
-        for line in sweep.stdout:
-            lines.append(line)
-            if line.startswith("["):
-                done.add(line.split()[3].rstrip(":"))
-                if killed is None:
-                    killed = _busy_worker(out, done, set(pids.values()))
-                    if killed is not None:
-                        os.kill(killed[1], signal.SIGKILL)
-        rc = sweep.wait(timeout=60)
-    finally:
-        guard.cancel()
-        if sweep.poll() is None:
-            sweep.kill()
-            sweep.wait()
-        err.close()
-    text = "".join(lines)
-    assert rc == 0, text + (tmp_path / "sweep.err").read_text()
-    assert killed is not None, text
-    assert "note:" not in text  # the scheduler retries once, as the engine wants
-    assert "3 runs made, 0 skipped (done before), 0 errors" in text
-    with open(out / "results.csv") as f:
-        rows = list(csv.DictReader(f))
-    assert [int(r["run"]) for r in rows] == [0, 1, 2]
-    assert all(r["status"] == "ok" and r["exit_code"] == "0" for r in rows)
-    victim = next(r for r in rows if r["key"] == killed[0])
-    survivor = next(a for a, p in pids.items() if p != killed[1])
-    assert victim["attempts"] == "2" and victim["worker"] == survivor
-    lines_of = (out / "runs" / killed[0] / "attempts").read_text().split("\n")
-    assert [ln.split()[-1] for ln in lines_of if ln] == [str(killed[1]), str(pids[survivor])]
-    summary = json.loads((out / victim["run_dir"] / "summary.json").read_text())
-    assert summary["ticks"] == int(victim["ticks"])
-    shutil.rmtree(out / "runs")  # the run folders are large; the table has what is asserted
+    base = ["--config", CONFIG, "--spec", str(spec_path), "--out", str(tmp_path / "o")]
+    assert sweep_cli.main([*base, "--check"]) == 0
+    assert "sweep tiny: 3 runs of O (lhs)" in capsys.readouterr().out
+    assert not (tmp_path / "o").exists()
+    bench = ["--config", "configs/bench.example.toml", *base[2:]]
+    assert sweep_cli.main(bench) == 2
+    assert "only the simulated bench" in capsys.readouterr().err
+    # a sweep in progress: one run in the journal, the table and report of that one
+    jobs = plan.make_plan(spec.parse(_spec_text(3)), CONFIG)
+    (tmp_path / "o").mkdir()
+    r = {"key": jobs[1].key, "status": "ok", "error": None, "exit_code": 0, "attempts": 1,
+         "final_line": "exit 0", "summary": {"rmsd_mm": 0.5, "final_state": "STOPPED"},
+         "run_dir": "runs/x", "task_s": 1.0, "worker": "w", "pid": 1, "threads": None}  # fmt: skip
+    journal.append(tmp_path / "o" / journal.FILE, r)
+    assert sweep_cli.main([*base, "--report-only"]) == 0
+    assert "2 of 3 runs not made yet" in capsys.readouterr().out
+    with open(tmp_path / "o" / "results.csv") as f:
+        assert [row["key"] for row in csv.DictReader(f)] == [jobs[1].key]
+    rep = (tmp_path / "o" / "report.md").read_text()
+    assert "Success: 1 of 1 (100.0 %)" in rep and jobs[1].command(CONFIG) in rep
+    assert (tmp_path / "o" / "heatmaps.png").stat().st_size > 0
