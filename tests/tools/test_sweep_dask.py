@@ -21,6 +21,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -128,6 +129,10 @@ def external_cluster(tmp_path):
     )
     log = open(tmp_path / "cluster.log", "w")
     procs: list[subprocess.Popen] = []
+    # a sweep left without workers would wait for them for ever: past this, the cluster is
+    # stopped, the sweep's futures fail and so does the test (it never hangs)
+    guard = threading.Timer(300, lambda: [p.kill() for p in procs])
+    guard.start()
     try:
         local = ["--host", "127.0.0.1", "--no-dashboard", "--dashboard-address", "127.0.0.1:0"]
         cmds = [["distributed.cli.dask_scheduler", "--port", str(port), *local]]
@@ -142,6 +147,7 @@ def external_cluster(tmp_path):
         assert sorted(pids.values()) == sorted(p.pid for p in procs[1:])
         yield addr, pids
     finally:
+        guard.cancel()
         for p in procs:
             if p.poll() is None:
                 p.kill()

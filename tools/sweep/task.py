@@ -44,8 +44,10 @@ def _start_attempt(root: Path) -> int:
     marker = root / ATTEMPTS
     n = len(marker.read_text().splitlines()) + 1 if marker.exists() else 1
     for p in root.iterdir():
-        if p.name != ATTEMPTS:
-            shutil.rmtree(p) if p.is_dir() else p.unlink()
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.name != ATTEMPTS:
+            p.unlink()
     with open(marker, "a") as f:
         f.write(f"{n} {socket.gethostname()} pid {os.getpid()}\n")
     return n
