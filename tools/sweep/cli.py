@@ -86,6 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted: the finished runs are kept; rerun to go on", file=sys.stderr)
         return int(ExitCode.OPERATOR_STOP)
+    except (OSError, TimeoutError) as e:  # no scheduler at that address, a port refused
+        where = f"the scheduler at {args.scheduler}" if args.scheduler else "a LocalCluster"
+        print(f"tools.sweep: cannot start on {where}: {e}", file=sys.stderr)
+        return int(ExitCode.BAD_INPUT)
     return _write(jobs, results, sw, args.config, out, stats, len(jobs))
 
 
