@@ -27,9 +27,32 @@ def _rmsd(row: dict) -> float:
 
 
 def worst(table: list[dict], n: int) -> list[dict]:
-    """Errors first, then failed runs, then the rest; each group by rmsd, largest first."""
-    rank = lambda r: (r["status"] == "ok", bool(r["success"]), -_rmsd(r), r["run"])  # noqa: E731
-    return sorted(table, key=rank)[:n]
+    """Errors first, then failed runs, then the rest; each group by rmsd, largest first. The
+    failed runs are taken class by class in turn (the most common class first), so that a
+    short list still shows one run of every failure class."""
+    rank = lambda r: (r["status"] == "ok", -_rmsd(r), r["run"])  # noqa: E731
+    failed = sorted((r for r in table if not r["success"]), key=rank)
+    by_class: dict[str, list[dict]] = {}
+    for r in failed:
+        by_class.setdefault(r["failure"], []).append(r)
+    groups = sorted(by_class.values(), key=lambda g: (g[0]["status"] == "ok", -len(g)))
+    turns = [g[i] for i in range(max(map(len, groups), default=0)) for g in groups if i < len(g)]
+    rest = sorted((r for r in table if r["success"]), key=rank)
+    return (turns + rest)[:n]
+
+
+def by_axis(table: list[dict], spec: SweepSpec) -> list[str]:
+    """Markdown: success rate per value (a value list) or per bin (a continuous axis) of
+    every axis: where in the box the failures are."""
+    lines = ["| axis | cell | runs | success |", "|---|---|---|---|"]
+    for axis in spec.axes:
+        labels, cells = _edges(axis, [r[axis.key] for r in table], spec.bins)
+        for i, label in enumerate(labels):
+            hit = [r for r, c in zip(table, cells, strict=True) if c == i]
+            if hit:
+                rate = 100.0 * sum(bool(r["success"]) for r in hit) / len(hit)
+                lines.append(f"| {axis.key} | {label} | {len(hit)} | {rate:.0f} % |")
+    return lines
 
 
 def _edges(axis: Axis, vals: list, bins: int) -> tuple[list[str], list[int]]:
@@ -120,10 +143,13 @@ def write(table: list[dict], jobs: list[RunJob], spec: SweepSpec, config: str, o
     if g is not None:
         _heatmaps(g, out / "heatmaps.png")
         lines += [f"![success rate and rmsd over {g['x']} and {g['y']}](heatmaps.png)", ""]
+    if table and spec.axes:
+        lines += ["## Success by axis", "", *by_axis(table, spec), ""]
     lines += [f"## The {min(spec.worst, n)} worst runs", ""]
     for r in worst(table, spec.worst):
         what = r["failure"] or "success"
-        figs = f"rmsd {r.get('rmsd_mm')} mm, state {r.get('final_state')}"
+        rmsd = r.get("rmsd_mm")
+        figs = f"rmsd {'-' if rmsd is None else rmsd} mm, state {r.get('final_state')}"
         lines += [
             f"- run {r['run']} ({r['key']}): {what}; {figs}; folder `{r['run_dir']}`",
             f"  `{by_key[r['key']].command(config)}`",
