@@ -237,3 +237,47 @@ def test_table_rows_in_run_order_classes_and_timing_last(tmp_path):
         t = pq.read_table(tmp_path / "results.parquet").to_pylist()
         assert [r["rmsd_mm"] for r in t] == [9.0, None, 0.5]
     assert [r["run"] for r in report.worst(rows, 3)] == [1, 0, 2]  # errors, failures, rest
+
+
+COUPLED = """
+[sweep]
+sampling = "grid"
+[vary]
+"sim.camera.fps" = [50.0, 100.0]
+[vary.appearance]
+keys = ["sim.camera.water_gray", "sim.camera.body_gray"]
+values = [[170.0, 50.0], [40.0, 220.0]]
+names = ["dark", "bright"]
+"""
+
+
+def test_a_coupled_axis_sets_its_keys_together_and_is_named_in_the_table():
+    s = spec.parse(COUPLED)
+    jobs = plan.make_plan(s, CONFIG)
+    assert len(jobs) == 4
+    sets = [dict(j.sets) for j in jobs]
+    assert {(d["sim.camera.water_gray"], d["sim.camera.body_gray"]) for d in sets} == {
+        (170.0, 50.0), (40.0, 220.0)}  # fmt: skip
+    varied = dict(jobs[1].varied)
+    assert varied["appearance"] == "bright" and varied["sim.camera.body_gray"] == 220.0
+    assert "--set sim.camera.water_gray=40.0 --set sim.camera.body_gray=220.0" in jobs[1].command(
+        CONFIG
+    )
+    rows = table.rows(jobs, {j.key: _result(j.key, summary={"rmsd_mm": 1.0}) for j in jobs}, s)
+    g = report.grids(rows, s)
+    assert g["xl"] == ["50.0", "100.0"] and g["yl"] == ["dark", "bright"]
+    assert g["count"].tolist() == [[1, 1], [1, 1]]
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (("[[170.0, 50.0], [40.0, 220.0]]", "[[170.0, 50.0], [40.0]]"), "each row needs 2"),
+        (('names = ["dark", "bright"]', 'names = ["dark"]'), "one different name per row"),
+        (('"sim.camera.body_gray"]', '"sim.camera.fps"]'), "varied twice"),
+        (('"sim.camera.water_gray",', '"run.backend",'), "only the simulated bench"),
+    ],
+)
+def test_a_coupled_axis_refuses_with_the_reason(change, words):
+    with pytest.raises(SpecError, match=words):
+        spec.parse(COUPLED.replace(*change))

@@ -83,10 +83,10 @@ def make_plan(spec: SweepSpec, config_path: str | Path) -> list[RunJob]:
     jobs, bad = [], []
     for i, (pt, seed) in enumerate(zip(pts, seeds, strict=True)):
         path = pt.get(PATH_AXIS, spec.paths[0])
-        sets = tuple(spec.fixed) + tuple((k, v) for k, v in pt.items() if k != PATH_AXIS)
-        job = RunJob(i, "", path, seed, spec.duration_s, sets, tuple(pt.items()))
+        sets, varied = _overrides(spec, pt)
+        job = RunJob(i, "", path, seed, spec.duration_s, sets, varied)
         key = run_key(config_bytes, path, spec.duration_s, seed, job.overrides())
-        job = RunJob(i, key, path, seed, spec.duration_s, sets, tuple(pt.items()))
+        job = RunJob(i, key, path, seed, spec.duration_s, sets, varied)
         try:
             check_run(job, str(config_path))
         except ConfigError as e:
@@ -98,6 +98,21 @@ def make_plan(spec: SweepSpec, config_path: str | Path) -> list[RunJob]:
     if bad:
         raise SpecError("refused: " + "; ".join(bad))
     return jobs
+
+
+def _overrides(spec: SweepSpec, pt: dict[str, Any]) -> tuple[tuple, tuple]:
+    """A point's overrides ([set] first) and its varied values for the table: a coupled
+    axis gives its name's label, then each of its keys."""
+    sets, varied = list(spec.fixed), []
+    for k, v in pt.items():
+        if k == PATH_AXIS:
+            varied.append((k, v))
+            continue
+        axis = spec.axis(k)
+        pairs = list(zip(axis.keys, v, strict=True)) if axis.keys else [(k, v)]
+        sets += pairs
+        varied += ([(k, axis.label(v))] if axis.keys else []) + pairs
+    return tuple(sets), tuple(varied)
 
 
 def check_run(job: RunJob, config: str) -> None:

@@ -58,8 +58,8 @@ def by_axis(table: list[dict], spec: SweepSpec) -> list[str]:
 def _edges(axis: Axis, vals: list, bins: int) -> tuple[list[str], list[int]]:
     """Cell labels along one axis and each run's cell."""
     if axis.discrete:
-        labels = [str(v) for v in axis.values]
-        pos = {repr(v): i for i, v in enumerate(axis.values)}
+        labels = [str(axis.label(v)) for v in axis.values]
+        pos = {repr(axis.label(v)): i for i, v in enumerate(axis.values)}
         return labels, [pos[repr(v)] for v in vals]
     x = np.asarray(vals, float)
     lo, hi = (axis.lo, axis.hi) if math.isfinite(axis.lo) and math.isfinite(axis.hi) else (

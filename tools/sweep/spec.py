@@ -18,6 +18,10 @@
     "sim.camera.fps" = [50.0, 100.0]                                     # a list of values
     "sim.disturbance.drift_mm_s" = { loguniform = [0.05, 1.0] }
     "sim.camera.noise_sigma" = { normal = [4.0, 2.0], clip = [0.0, 12.0] }
+    [vary.appearance]           # keys set together: one axis whose values are rows
+    keys = ["sim.camera.water_gray", "sim.camera.body_gray", "sim.camera.joint_gray"]
+    values = [[170.0, 50.0, 110.0], [40.0, 220.0, 170.0]]
+    names = ["dark", "bright"]  # optional: the values' names in the table and the report
 
     [success]                   # all must hold
     exit_ok = true              # the run ended with exit 0 (firmware_host.exit_codes)
@@ -60,7 +64,8 @@ class SpecError(ConfigError):
 @dataclass(frozen=True)
 class Axis:
     """One varied key. kind "values": a finite list (grid-able, stratified by lhs);
-    "uniform" / "loguniform" on [lo, hi]; "normal" (mu, sigma) cut to [lo, hi]."""
+    "uniform" / "loguniform" on [lo, hi]; "normal" (mu, sigma) cut to [lo, hi]. A coupled
+    axis (`keys`) is named by `key`; each of its values is a row, one value per key."""
 
     key: str
     kind: str
@@ -70,10 +75,20 @@ class Axis:
     mu: float = 0.0
     sigma: float = 0.0
     integer: bool = False
+    keys: tuple[str, ...] = ()
+    names: tuple[str, ...] = ()
 
     @property
     def discrete(self) -> bool:
         return self.kind == "values"
+
+    def label(self, value: Any) -> Any:
+        """A coupled value's name (its row's position in `names`, else the row as text)."""
+        if not self.keys:
+            return value
+        if self.names:
+            return self.names[self.values.index(value)]
+        return "/".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
 
 
 @dataclass(frozen=True)
@@ -184,8 +199,38 @@ def _range_values(where: str, lo: float, hi: float, step: Any) -> tuple[float, .
     return tuple(round(lo + i * step, 12) for i in range(n))
 
 
+def _coupled(name: str, raw: dict) -> Axis:
+    where = f"vary {name}"
+    if set(raw) - {"keys", "values", "names"}:
+        raise SpecError(f"{where}: a coupled axis takes keys, values and names only")
+    keys, rows = raw["keys"], raw.get("values")
+    if not isinstance(keys, list) or not keys or not all(isinstance(k, str) for k in keys):
+        raise SpecError(f"{where}.keys: expected a list of --set keys")
+    if len(set(keys)) != len(keys):
+        raise SpecError(f"{where}.keys: a key twice")
+    for k in keys:
+        param_type(k)
+    if not isinstance(rows, list) or not rows:
+        raise SpecError(f"{where}.values: expected a list of rows")
+    for r in rows:
+        if not isinstance(r, list) or len(r) != len(keys):
+            raise SpecError(f"{where}.values: each row needs {len(keys)} values, got {r!r}")
+        for k, v in zip(keys, r, strict=True):
+            _refuse_bench(k, v)
+    values = tuple(tuple(r) for r in rows)
+    if len(set(map(repr, values))) != len(values):
+        raise SpecError(f"{where}.values: a row twice")
+    names = raw.get("names", [])
+    if names and (len(names) != len(rows) or len(set(map(str, names))) != len(names)):
+        raise SpecError(f"{where}.names: one different name per row")
+    return Axis(name, "values", values=values, keys=tuple(keys), names=tuple(map(str, names)))
+
+
 def parse_axis(key: str, raw: Any) -> Axis:
-    """One [vary] entry: a list, or a table naming one distribution."""
+    """One [vary] entry: a list, a table naming one distribution, or a coupled axis (a
+    table with keys and values)."""
+    if isinstance(raw, dict) and "keys" in raw:
+        return _coupled(key, raw)
     where = f"vary {key}"
     typ = str if key == PATH_AXIS else param_type(key)
     integer = typ is int
@@ -283,14 +328,22 @@ def parse(text: str) -> SweepSpec:
         _refuse_bench(k, v)
     is_dist = lambda v: any(d in v for d in _DISTS)  # noqa: E731
     axes = [parse_axis(k, v) for k, v in _flatten(data.get("vary", {}), "", is_dist).items()]
+    seen: set[str] = set()
     for a in axes:
-        if a.key in fixed:
-            raise SpecError(f"{a.key} is both in [set] and in [vary]")
+        for k in a.keys or (a.key,):
+            if k in fixed:
+                raise SpecError(f"{k} is both in [set] and in [vary]")
+            if k in seen:
+                raise SpecError(f"{k} is varied twice")
+            seen.add(k)
         if a.key in ("run.backend", "run.realtime") and a.kind == "values":
             for v in a.values:
                 _refuse_bench(a.key, v)
-        if a.key in ("sim.seed", "run.duration_s"):
-            raise SpecError(f"vary {a.key}: set by the sweep ([sweep] seed, duration_s)")
+        if {"sim.seed", "run.duration_s"} & set(a.keys or (a.key,)):
+            raise SpecError(
+                f"vary {a.key}: sim.seed and run.duration_s are set by the sweep "
+                "([sweep] seed, duration_s)"
+            )
     if len(paths) > 1:
         axes.insert(0, Axis(PATH_AXIS, "values", values=tuple(paths)))
     if sampling == "grid":

@@ -94,7 +94,7 @@ def columns(table: list[dict[str, Any]]) -> list[str]:
 
 
 def _cell(v: Any) -> Any:
-    if isinstance(v, list | dict):
+    if isinstance(v, list | tuple | dict):
         return json.dumps(v, sort_keys=True)
     return v
 
