@@ -105,6 +105,11 @@ class SimCameraParams:
         50.0, "gray", 0.0, 255.0, "magnetic block brightness (above water_gray: a bright body)"
     )
     joint_gray: float = param(110.0, "gray", 0.0, 255.0, "silicone joint brightness")
+    # a transparent body (hydrogel): only its rim is seen, body_gray, the water shows through
+    outline_px: float = param(
+        0.0, "px", 0.0, 50.0, "0: a solid body; > 0: a transparent body seen as an outline this"
+        " wide (the joint is not drawn)",
+    )  # fmt: skip
     texture_gray: float = param(
         6.0, "gray", 0.0, 100.0, "std of the smooth water texture (reflections, dirt)"
     )

@@ -10,7 +10,9 @@ joint is seen shorter as it bends (sin^2 of the field's rotation angle: it bends
 the field is vertical), and the whole body is seen shifted sideways by the wobble
 (wobble_mm * field_scale * sin(angle)). Coverage is computed analytically per pixel (box
 filter along and across the body axis), so edges are anti-aliased and the centroid is exact
-to a small fraction of a pixel. Only a small ROI around the body is touched.
+to a small fraction of a pixel. Only a small ROI around the body is touched. With
+camera.outline_px > 0 the body is transparent (a hydrogel robot): only a rim that wide around
+its outline is drawn, in body_gray, and the water shows through inside.
 
 Frame = LUT(background, illumination gain) -> swimmer in the ROI (blur: coverage averaged over
 poses across the exposure, at least blur_samples of them and <= 1 px apart) -> extra features
@@ -222,7 +224,11 @@ class SwimmerRenderer:
         us = np.arange(u0, u1, dtype=np.float32)[None, :]
         vs = np.arange(v0, v1, dtype=np.float32)[:, None]
         hb, hw = self._hb_px, self._hw_px
+        t_px = self.p.outline_px
         for q in poses:
+            if t_px > 0.0:
+                cov_b += _outline_coverage(us, vs, q, q.hj + 2.0 * hb, hw, t_px)
+                continue
             du = us - np.float32(q.cu)
             dv = vs - np.float32(q.cv)
             # body frame: a along the axis, b across it
@@ -248,3 +254,22 @@ class SwimmerRenderer:
         val = region.astype(np.float32) * (np.float32(1.0) - cov_b - cov_j) + body
         np.clip(val + np.float32(0.5), 0.0, 255.0, out=val)
         region[...] = val.astype(np.uint8)
+
+
+def _outline_coverage(
+    us: np.ndarray, vs: np.ndarray, q: _Pose, half_len: float, half_w: float, t_px: float
+) -> np.ndarray:
+    """Coverage of the rim (t_px wide) of a half_len x half_w rectangle at pose q: the outer
+    rectangle's box-filter coverage less the inner one's (transparent inside)."""
+    du = us - np.float32(q.cu)
+    dv = vs - np.float32(q.cv)
+    a = np.abs(du * np.float32(q.c) + dv * np.float32(q.s))
+    b = np.abs(dv * np.float32(q.c) - du * np.float32(q.s))
+
+    def cov(hl: float, hw: float) -> np.ndarray:
+        if hl <= 0.0 or hw <= 0.0:
+            return np.zeros_like(a)
+        ca = np.clip(np.float32(hl + 0.5) - a, 0.0, 1.0)
+        return ca * np.clip(np.float32(hw + 0.5) - b, 0.0, 1.0)
+
+    return cov(half_len, half_w) - cov(half_len - t_px, half_w - t_px)

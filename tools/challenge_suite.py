@@ -421,6 +421,13 @@ SPECS: dict[str, ScenarioSpec] = {
             "body 120 and joint 140 on water 170: 42 % of the reference contrast",
             replace(_REF, body_gray=120.0, joint_gray=140.0),
         ),  # fmt: skip
+        ScenarioSpec(
+            "outline",
+            "transparent body seen as a 2 px outline (gray 90), the water showing through,"
+            " glare +60 crossing it every 1.5 s",
+            replace(_REF, outline_px=2.0, body_gray=90.0),
+            trouble="glare",
+        ),  # fmt: skip
     )
 }
 SCENARIOS: tuple[str, ...] = tuple(SPECS)

@@ -15,13 +15,14 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from tracker.geometry import apply, border_level, rotated_patch
 from tracker.mean_shift import MeanShift, mean_shift
 from tracker.redetect import headings_to_try
 from tracker.result import TrackResult
-from tracker.target import BodyPose
+from tracker.target import DARK, BodyPose
 from tracker.template import TemplateModel, match
 
 # growth of the body footprint that limits the heading moments, px
@@ -35,6 +36,9 @@ _WATER_FRACTION = 0.15
 _BODY_FRACTION = 0.55
 # headings tried at a re-detected place (across the half turn: 15 deg apart)
 _REDETECT_HEADINGS = 12
+# a body whose clearly-body pixels cover less than this fraction of its measured rectangle is
+# hollow (a transparent robot seen as an outline): it is matched filled (MSFTM._look)
+_HOLLOW_FILL = 0.5
 
 
 class MSFTM(MeanShift):
@@ -45,7 +49,10 @@ class MSFTM(MeanShift):
         self._ms_offset = (0.0, 0.0)
         m = self.model
         assert m is not None
-        t0 = m.first_template(image)
+        self._fill_kernel = self._hollow_kernel(m.first_template(image))
+        b = m.body
+        raw, _ = rotated_patch(image, b.cx, b.cy, b.heading_rad, m.template_w, m.template_h)
+        t0 = self._look(raw).astype(np.float32)
         self.template = TemplateModel(t0, self.params.template_blend, self.params.template_anchor)
         # where the body may be inside the matched patch: its measured rectangle, grown to
         # allow the residual rotation and bending between T_0 and this frame (geometric, so a
@@ -93,7 +100,7 @@ class MSFTM(MeanShift):
             if r.heading is not None:
                 th, tw = self.template.shape
                 patch, _ = rotated_patch(image, r.center[0], r.center[1], r.heading, tw, th)
-                self.template.update(patch)
+                self.template.update(self._look(patch))
 
     def _track(self, image: np.ndarray, start: tuple[float, float], pred: float) -> TrackResult:
         """One MSFTM step from start with predicted heading pred. RT-safe."""
@@ -150,6 +157,42 @@ class MSFTM(MeanShift):
         m = self.model
         assert m is not None
         # S(k), rotated into the body frame of the predicted heading
-        window, tf = rotated_patch(image, x, y, pred, m.window_w, m.window_h)
+        raw, tf = rotated_patch(image, x, y, pred, m.window_w, m.window_h)
+        window = self._look(raw)
         du, dv, n = match(window.astype(np.float32), self.template.current)
         return n, (m.window_w - 1) * 0.5 + du, (m.window_h - 1) * 0.5 + dv, window, tf
+
+    def _hollow_kernel(self, t0: np.ndarray) -> np.ndarray | None:
+        """The fill kernel of a hollow body (wider than its inside), None for a solid one:
+        the share of T_0's body rectangle that is clearly body (half its contrast) says which.
+        Not RT-safe (init)."""
+        m = self.model
+        assert m is not None
+        b = m.body
+        clear = m.polarity * (m.body_threshold(border_level(t0), 0.5) - t0) > 0.0
+        if np.count_nonzero(clear) >= _HOLLOW_FILL * b.length_px * b.width_px:
+            return None
+        # a line across the body (the patches are in the body frame, axis along u): it fits
+        # in the water above and below the body (open to the patch's replicated edge), not
+        # between the outline's two long sides
+        k = 2 * math.ceil(0.5 * b.width_px) + 1
+        return cv2.getStructuringElement(cv2.MORPH_RECT, (1, k))
+
+    def _look(self, patch: np.ndarray) -> np.ndarray:
+        """What template and moments see of a patch: the patch itself for a solid body; for a
+        hollow one (an outline) the patch filled by a gray opening (closing for a bright body)
+        wider than the inside, so that the water showing through the body, its texture and
+        glare, is replaced by the outline's own level and the body matches as a solid shape
+        (a thin outline's NCC peak is as narrow as the line and falls off with a degree of
+        rotation). RT-safe (one morphology pass over the window)."""
+        k = self._fill_kernel
+        if k is None:
+            return patch
+        m = self.model
+        assert m is not None
+        op = cv2.MORPH_OPEN if m.polarity == DARK else cv2.MORPH_CLOSE
+        # the water above and below is extended first (each pass of the opening would
+        # replicate its own, already spread, edge row)
+        e = k.shape[0]
+        big = cv2.copyMakeBorder(patch, e, e, 0, 0, cv2.BORDER_REPLICATE)
+        return cv2.morphologyEx(big, op, k, borderType=cv2.BORDER_REPLICATE)[e:-e]

@@ -39,6 +39,9 @@ _PEAK_PERCENTILE = 98.0
 _NOISE_SIGMAS = 4.0
 # the contrast weight of a body pixel saturates at this fraction of (peak - threshold)
 _SATURATION = 0.5
+# the contrast is smoothed this much (px) before the noise test (sensor noise is not
+# coherent; a body is, down to a thin outline of 2 px)
+_SMOOTH_PX = 0.8
 
 
 @dataclass(frozen=True)
@@ -163,7 +166,7 @@ def measure_body(
     # the body must stand out of the water's own texture and noise: a robust sigma from the
     # water side of the ROI's contrast distribution (the body lies all on the other side)
     # (smoothed first: the body is a coherent blob, the sensor noise is not)
-    cs = cv2.GaussianBlur(c, (0, 0), 1.5)
+    cs = cv2.GaussianBlur(c, (0, 0), _SMOOTH_PX)
     med, p16 = (float(a) for a in np.percentile(cs, (50.0, 16.0)))
     sigma = med - p16
     peak_s = float(np.percentile(cs[by0:by1, bx0:bx1], _PEAK_PERCENTILE))

@@ -172,3 +172,27 @@ def test_burned_in_text_changes_with_time_and_leaves_the_dish_alone():
     assert (a[:60, :300] == 255).any() and not np.array_equal(a[:60, :300], b[:60, :300])
     assert (a[-60:, -120:] == 255).any()  # the scale bar
     assert np.array_equal(a[100:-100, 100:-100], plain[100:-100, 100:-100])
+
+
+def test_a_transparent_body_is_drawn_as_its_outline_only_with_the_water_inside():
+    # outline_px: a hydrogel robot seen only by its rim; the water shows through inside
+    cam = replace(CLEAN_CAMERA, outline_px=2.0, body_gray=90.0)
+    out = renderer(cam).render(0.0, 0.0, 0.0, 0.0, 0.0)  # heading +x, no bend, no wobble
+    water, k = CLEAN_CAMERA.water_gray, CAM_CAL.px_per_mm
+    u, v = (round(a) for a in out.centre_px)
+    half_len, half_w = 0.5 * SW.body_length_mm * k, 0.5 * SW.width_mm * k
+    img = out.image.astype(float)
+    assert img[v, u] == water and img[v, u + 20] == water  # inside: water
+    # across the body: two dark lines 2 px wide (coverage sums) at +-half width
+    col = water - img[v - 15 : v + 16, u]
+    assert col.sum() / (water - 90.0) == pytest.approx(2 * 2.0, abs=0.05)
+    dark = np.flatnonzero(col > 0) - 15
+    assert dark.min() >= -half_w - 1 and dark.max() <= half_w + 1
+    # along it: the two end lines, the same darkness on both sides of the centre
+    row = water - img[v, u - 45 : u + 46]
+    assert row.sum() / (water - 90.0) == pytest.approx(2 * 2.0, abs=0.05)
+    assert row[:45].sum() == pytest.approx(row[46:].sum())
+    assert np.flatnonzero(row > 0).min() - 45 >= -half_len - 1
+    # the outline's ink centroid is the drawn centre
+    cu, cv = darkest_blob_centroid(out.image, water)
+    assert math.hypot(cu - out.centre_px[0], cv - out.centre_px[1]) < 0.1
