@@ -273,3 +273,56 @@ def _outline_coverage(
         return ca * np.clip(np.float32(hw + 0.5) - b, 0.0, 1.0)
 
     return cov(half_len, half_w) - cov(half_len - t_px, half_w - t_px)
+
+
+class ColourSwimmerRenderer:
+    """BGR frames of the same scene: one SwimmerRenderer per channel (B, G, R), each with its
+    camera's levels for that channel (water, body, joint, rim, outside; texture and vignetting
+    alike), the same water texture (one seed for the three scenes) and its own noise slice.
+    Construction is not RT-safe (three scenes, ~0.3 s)."""
+
+    def __init__(
+        self,
+        cameras_bgr: Sequence[SimCameraParams],
+        swimmer: SwimmerParams,
+        camera_cal: CameraCalibration,
+        dish_radius_mm: float,
+        rng: np.random.Generator,
+        features: Sequence[SceneFeature] = (),
+    ) -> None:
+        if len(cameras_bgr) != 3:
+            raise ValueError(f"expected 3 channel cameras (B, G, R), got {len(cameras_bgr)}")
+        seed = int(rng.integers(2**63))
+        self.channels = tuple(
+            SwimmerRenderer(c, swimmer, camera_cal, dish_radius_mm, np.random.default_rng(seed),
+                            features)
+            for c in cameras_bgr
+        )  # fmt: skip
+        self.p = cameras_bgr[1]
+        self.scene = self.channels[1].scene
+        self._rng = rng
+
+    def illumination_gain(self, t_s: float) -> float:
+        """The light's gain (the green channel's camera). RT-safe."""
+        return self.channels[1].illumination_gain(t_s)
+
+    def render(
+        self,
+        x_mm: float,
+        y_mm: float,
+        heading_rad: float,
+        bend_phase_rad: float,
+        t_s: float,
+        **kw: float,
+    ) -> Rendered:
+        """SwimmerRenderer.render for each channel, merged to H x W x 3 BGR; the noise slices
+        are drawn per channel (kw noise_offset is ignored). RT-safe but 3x the Mono8 cost."""
+        kw.pop("noise_offset", None)
+        outs = [
+            ch.render(x_mm, y_mm, heading_rad, bend_phase_rad, t_s,
+                      noise_offset=ch.draw_noise_offset(self._rng), **kw)
+            for ch in self.channels
+        ]  # fmt: skip
+        first = outs[0]
+        return Rendered(cv2.merge([o.image for o in outs]), first.centre_px, first.bbox_px,
+                        first.gain)  # fmt: skip

@@ -43,7 +43,7 @@ from sim_hal.features import (
     Occluder,
 )
 from sim_hal.params import DisturbanceParams, SimCameraParams, SwimmerParams
-from sim_hal.render import SceneFeature, SwimmerRenderer
+from sim_hal.render import ColourSwimmerRenderer, SceneFeature, SwimmerRenderer
 from sim_hal.swimmer import SwimmerModel, eq7_speed_mm_s
 
 FPS = 100.0
@@ -355,9 +355,21 @@ class ScenarioSpec:
     fast_turns: bool = False
     trouble: str = ""
     defocus_px: float = 0.0
+    # BGR frames: the camera of each channel (B, G, R); camera is then the green one
+    bgr: tuple[SimCameraParams, SimCameraParams, SimCameraParams] | None = None
 
 
 _REF = SimCameraParams(illumination_amplitude=0.0)
+# a coloured field: green water, a red-brown robot of the water's luminance (isoluminant:
+# 0.114 B + 0.587 G + 0.299 R is 120 for both), so the gray view hardly sees it
+_COLOUR = (
+    replace(_REF, water_gray=70.0, body_gray=60.0, joint_gray=65.0, rim_gray=30.0,
+            outside_gray=60.0),
+    replace(_REF, water_gray=160.0, body_gray=95.0, joint_gray=120.0, rim_gray=40.0,
+            outside_gray=110.0),
+    replace(_REF, water_gray=60.0, body_gray=190.0, joint_gray=140.0, rim_gray=35.0,
+            outside_gray=120.0),
+)  # fmt: skip
 SPECS: dict[str, ScenarioSpec] = {
     s.name: s
     for s in (
@@ -428,6 +440,13 @@ SPECS: dict[str, ScenarioSpec] = {
             replace(_REF, outline_px=2.0, body_gray=90.0),
             trouble="glare",
         ),  # fmt: skip
+        ScenarioSpec(
+            "colour",
+            "BGR frames: red-brown robot on green water of the same luminance (gray contrast"
+            " ~0; red +130, green -65)",
+            _COLOUR[1],
+            bgr=_COLOUR,
+        ),  # fmt: skip
     )
 }
 SCENARIOS: tuple[str, ...] = tuple(SPECS)
@@ -472,15 +491,22 @@ class ScenarioRun:
             feats += _tweezers(self.trajectory, self.swimmer, self.cal, n_frames)
         if spec.defocus_px > 0.0:
             feats.append(ExtraBlur(spec.defocus_px))
-        self.renderer = SwimmerRenderer(
-            spec.camera, self.swimmer, self.cal, DISH_RADIUS_MM, r_scene, feats
-        )
+        self.renderer: SwimmerRenderer | ColourSwimmerRenderer
+        if spec.bgr is not None:
+            self.renderer = ColourSwimmerRenderer(
+                spec.bgr, self.swimmer, self.cal, DISH_RADIUS_MM, r_scene, feats
+            )
+        else:
+            self.renderer = SwimmerRenderer(
+                spec.camera, self.swimmer, self.cal, DISH_RADIUS_MM, r_scene, feats
+            )
         self._occluded = (
             occlusion_window(n_frames) if spec.trouble == "tweezers" else (math.inf, math.inf)
         )
 
     def frames(self) -> Iterator[tuple[np.ndarray, GroundTruth]]:
-        """Render the frames in order: (Mono8 image, ground truth). Not RT-safe."""
+        """Render the frames in order: (Mono8 image, or BGR for a colour scenario; ground
+        truth). Not RT-safe."""
         tr, sw = self.trajectory, self.swimmer
         for k in range(self.n_frames):
             t = float(tr.t_s[k])

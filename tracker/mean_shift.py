@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from hal import wrap_angle
+from tracker.colour import Projector, choose_projection
 from tracker.geometry import border_level, roi_gray, rotated_bbox, rotated_patch
 from tracker.heading import DarkBlob, dark_moments, darkness
 from tracker.histogram import bhattacharyya, bin_lut, weighted_model
@@ -18,7 +19,7 @@ from tracker.params import MSFTMParams
 from tracker.redetect import appearance_peaks, frame_level, likelihood
 from tracker.result import TrackResult
 from tracker.select import box_at_point
-from tracker.target import BodyPose, TargetModel, measure_body
+from tracker.target import BodyPose, TargetModel, check_bbox, check_image, measure_body
 
 _EPS = 1e-12
 # re-acquisition verifies at most this many whole-frame candidates per frame
@@ -134,6 +135,9 @@ class MeanShift:
         self._velocity = (0.0, 0.0)
         self._frame_level0 = 1.0
         self._likelihood: np.ndarray | None = None
+        # BGR frames: the gray projection chosen at init (None: Mono8, used as it is)
+        self.projector: Projector | None = None
+        self._roi_half = 0
 
     @classmethod
     def from_params(cls, p: MSFTMParams) -> MeanShift:
@@ -149,8 +153,11 @@ class MeanShift:
         """Build the target model from the body inside bbox (x, y, w, h) px.
 
         heading_rad (image frame) only picks the direction of the symmetric body; without it
-        the heading starts in (-pi/2, pi/2]. Not RT-safe (allocates the models)."""
+        the heading starts in (-pi/2, pi/2]. A BGR frame is tracked in the gray projection
+        that separates the body in bbox best from the water (tracker.colour), chosen here.
+        Not RT-safe (allocates the models)."""
         p = self.params
+        image = self._mono_for_init(image, bbox)
         body = measure_body(
             image, bbox, p.contrast_fraction, heading_rad, p.polarity, p.min_contrast_gray
         )
@@ -171,15 +178,42 @@ class MeanShift:
         the box is grown from the local contrast around it (tracker.select), either
         polarity. Raises TrackerInitError saying why. Not RT-safe."""
         p = self.params
+        gray = image
+        if check_image(image).ndim == 3:
+            # the projection for the click: of a box of about the expected size around it
+            # (init chooses again on the grown box)
+            s = max(p.body_length_px, p.body_width_px)
+            u, v = (float(a) for a in point)
+            gray = choose_projection(image, (u - 0.5 * s, v - 0.5 * s, s, s))[0].apply(image)
         box = box_at_point(
-            image, point, size_px=max(p.body_length_px, p.body_width_px),
+            gray, point, size_px=max(p.body_length_px, p.body_width_px),
             contrast_fraction=p.contrast_fraction, polarity=p.polarity,
             min_contrast_gray=p.min_contrast_gray,
         )  # fmt: skip
         return self.init(image, box, heading_rad)
 
+    def _mono_for_init(
+        self, image: np.ndarray, bbox: tuple[float, float, float, float]
+    ) -> np.ndarray:
+        """The frame init measures on: a Mono8 frame itself; a BGR one in its best projection
+        for the box, which the updates then keep using (self.projector)."""
+        image = check_image(image)
+        if image.ndim == 2:
+            self.projector = None
+            return image
+        projection, _ = choose_projection(image, check_bbox(bbox, image))
+        self.projector = Projector(projection, image.shape[:2])
+        return self.projector.project_all(image)
+
     def _start(self, image: np.ndarray, body: BodyPose) -> None:
         self.model = TargetModel(image, body, self.params)
+        m, p = self.model, self.params
+        # what one update reads around its seed: the mean-shift ROI, then a search window
+        # (its half diagonal) up to the reach and the search margin away
+        self._roi_half = (
+            m.half + math.ceil(p.reach_px) + math.ceil(0.5 * math.hypot(m.window_w, m.window_h))
+            + p.search_margin_px + 4
+        )  # fmt: skip
         self._frame_level0 = frame_level(image)
         self._likelihood = None
         self._center = (body.cx, body.cy)
@@ -203,14 +237,18 @@ class MeanShift:
         searches the whole frame (find_swimmer), which is not."""
         if self.model is None:
             raise RuntimeError("init() before update()")
+        proj = self.projector if image.ndim == 3 else None
         if self._lost:
-            return self._reacquire(image)
+            return self._reacquire(proj.project_all(image) if proj is not None else image)
         if prior is not None:
             start = (float(prior[0]), float(prior[1]))
         else:
             # no prediction given: constant velocity from the last frames
             start = (self._center[0] + self._velocity[0], self._center[1] + self._velocity[1])
         pred = prior_heading_rad if prior_heading_rad is not None else self._heading + self._turn
+        if proj is not None:
+            # only what this update reads is projected (the colour path's per-frame cost)
+            image = proj.project_roi(image, start[0], start[1], self._roi_half)
         r = self._track(image, start, pred)
         low = self._is_low(r)
         self._low = self._low + 1 if low else 0

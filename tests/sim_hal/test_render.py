@@ -6,6 +6,7 @@ import pytest
 
 from sim_hal import SimCameraParams, SwimmerParams, SwimmerRenderer
 from sim_hal.features import BurnedInText, Glare
+from sim_hal.render import ColourSwimmerRenderer
 
 from .helpers import CAM_CAL, CLEAN_CAMERA, darkest_blob_centroid
 
@@ -195,4 +196,22 @@ def test_a_transparent_body_is_drawn_as_its_outline_only_with_the_water_inside()
     assert np.flatnonzero(row > 0).min() - 45 >= -half_len - 1
     # the outline's ink centroid is the drawn centre
     cu, cv = darkest_blob_centroid(out.image, water)
+    assert math.hypot(cu - out.centre_px[0], cv - out.centre_px[1]) < 0.1
+
+
+def test_a_colour_renderer_draws_each_channel_with_its_own_levels_at_one_place():
+    levels = ((70.0, 60.0), (160.0, 95.0), (60.0, 190.0))  # (water, body) of B, G, R
+    cams = [
+        replace(CLEAN_CAMERA, water_gray=w, body_gray=b, joint_gray=b, rim_gray=w, outside_gray=w)
+        for w, b in levels
+    ]
+    r = ColourSwimmerRenderer(cams, SW, CAM_CAL, 50.0, np.random.default_rng(1))
+    out = r.render(4.0, -2.0, math.radians(30.0), 0.0, 0.0)
+    assert out.image.shape == (1024, 1280, 3)
+    u, v = (round(a) for a in out.centre_px)
+    for c, cam in enumerate(cams):
+        plane = out.image[:, :, c]
+        assert plane[10, 640] == cam.water_gray and plane[v, u] == cam.body_gray
+    # the same body outline in every channel: the red one's bright blob centroid is the centre
+    cu, cv = darkest_blob_centroid(255 - out.image[:, :, 2], 255.0 - 60.0)
     assert math.hypot(cu - out.centre_px[0], cv - out.centre_px[1]) < 0.1

@@ -35,19 +35,24 @@ def test_every_scenario_renders_full_size_frames_with_consistent_truth():
         run = build(name, 3, seed=2)
         frames = list(run.frames())
         assert len(frames) == 3
+        spec = SPECS[name]
+        cams = spec.bgr if spec.bgr is not None else (spec.camera,)
         for image, gt in frames:
-            assert image.shape == (1024, 1280) and image.dtype == np.uint8
+            shape = (1024, 1280) if len(cams) == 1 else (1024, 1280, 3)
+            assert image.shape == shape and image.dtype == np.uint8
             x, y, w, h = gt.bbox
             assert x < gt.center_px[0] < x + w and y < gt.center_px[1] < y + h
-            # the body (gray 50 at gain 1, or the scenario's look) is drawn where the truth says
+            # the body (gray 50 at gain 1, or the scenario's look, in each colour channel) is
+            # drawn where the truth says
             u, v = round(gt.center_px[0]), round(gt.center_px[1])
-            patch = image[v - 40 : v + 41, u - 40 : u + 41].astype(float)
-            cam = SPECS[name].camera
-            reach = 0.6 * (cam.body_gray - cam.water_gray)
-            if reach < 0:
-                assert patch.min() < cam.water_gray + reach
-            else:
-                assert patch.max() > cam.water_gray + reach
+            for c, cam in enumerate(cams):
+                plane = image if image.ndim == 2 else image[:, :, c]
+                patch = plane[v - 40 : v + 41, u - 40 : u + 41].astype(float)
+                reach = 0.6 * (cam.body_gray - cam.water_gray)
+                if reach < 0:
+                    assert patch.min() < cam.water_gray + reach
+                else:
+                    assert patch.max() > cam.water_gray + reach
             assert -math.pi <= gt.heading_rad < math.pi
 
 

@@ -9,6 +9,7 @@ import pytest
 from tests.tracker.synth import Scene, Truth
 from tools.challenge_suite import SCENARIOS, SPECS, build
 from tracker import MSFTM, TrackerInitError
+from tracker.colour import choose_projection
 from tracker.target import BRIGHT, DARK, measure_body
 
 BOX = (590, 480, 100, 64)  # loose box around a body at (640, 512), heading 0.3
@@ -19,8 +20,15 @@ BOX = (590, 480, 100, 64)  # loose box around a body at (640, 512), heading 0.3
 def test_auto_polarity_finds_the_swimmer_of_each_scenario_and_of_its_inverse(name, seed):
     # the first frame of each challenge scenario (shadows, debris, tweezers beside the body)
     image, gt = next(iter(build(name, 2, seed).frames()))
-    cam = SPECS[name].camera
-    kind = BRIGHT if cam.body_gray > cam.water_gray else DARK
+    spec = SPECS[name]
+    body, water = spec.camera.body_gray, spec.camera.water_gray
+    if spec.bgr is not None:  # a colour scenario: in the projection init would choose
+        proj = choose_projection(image, gt.bbox)[0]
+        image = proj.apply(image)
+        w = proj.weights_bgr
+        body, water = (sum(a * getattr(c, f) for a, c in zip(w, spec.bgr, strict=True))
+                       for f in ("body_gray", "water_gray"))  # fmt: skip
+    kind = BRIGHT if body > water else DARK
     found = measure_body(image, gt.bbox)
     inverse = measure_body(255 - image, gt.bbox)
     assert (found.polarity, inverse.polarity) == (kind, -kind)
