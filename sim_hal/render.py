@@ -45,12 +45,15 @@ class Rendered:
     centre_px: drawn body centre (wobble included) at mid-exposure, (u, v).
     bbox_px:   (u_min, v_min, u_max, v_max) of the body outline over the exposure.
     gain:      illumination gain of this frame.
+    size_px:   (length, width) of the body's outline as seen at mid-exposure (tilt and
+               size_scale included).
     """
 
     image: np.ndarray
     centre_px: tuple[float, float]
     bbox_px: tuple[float, float, float, float]
     gain: float
+    size_px: tuple[float, float] = (0.0, 0.0)
 
 
 class SceneFeature(Protocol):
@@ -78,6 +81,9 @@ class _Pose:
     hj: float  # joint half length (seen), px
     ex: float  # half extents of the outline, px
     ey: float
+    hb: float  # block half length (seen), px; helix: half the capsule's axis segment
+    hw: float  # half width, px
+    band: float  # helix band contrast (fades as the axis turns towards the camera)
 
 
 class SwimmerRenderer:
@@ -130,21 +136,39 @@ class SwimmerRenderer:
         return taus
 
     def _pose(
-        self, x_mm: float, y_mm: float, heading_rad: float, phase_rad: float, field_scale: float
+        self,
+        x_mm: float,
+        y_mm: float,
+        heading_rad: float,
+        phase_rad: float,
+        field_scale: float,
+        tilt_rad: float = 0.0,
+        size_scale: float = 1.0,
     ) -> _Pose:
         sw = self.sw
         sp = math.sin(phase_rad)
-        w = sw.wobble_mm * field_scale * sp
+        w = sw.wobble_mm * field_scale * sp * size_scale
         # the wobble is sideways: along the body's normal (-sin, cos)
         cu, cv = self.cal.to_px(x_mm - w * math.sin(heading_rad), y_mm + w * math.cos(heading_rad))
         hd = self.cal.heading_to_px(heading_rad)
         c, s = math.cos(hd), math.sin(hd)
+        # the axis tilted out of the image plane is seen shorter by cos(tilt); the size scale
+        # is the magnification (focus, zoom)
+        along = size_scale * abs(math.cos(tilt_rad))
+        hw = self._hw_px * size_scale
+        if self.p.body_shape == "helix":
+            # a capsule of the body's length: an axis segment with round ends of radius hw
+            hb = (2.0 * self._hb_px + self._hj0_px - self._hw_px) * along
+            half_len, hj = hb + hw, 0.0
+            ex, ey = abs(c) * hb + hw, abs(s) * hb + hw
+            return _Pose(cu, cv, c, s, hj, ex, ey, hb, hw, abs(math.cos(tilt_rad)))
         bend = min(1.0, abs(field_scale)) * sp * sp
-        hj = self._hj0_px * (1.0 - sw.bend_foreshortening * bend)
-        half_len = hj + 2.0 * self._hb_px
-        ex = abs(c) * half_len + abs(s) * self._hw_px
-        ey = abs(s) * half_len + abs(c) * self._hw_px
-        return _Pose(cu, cv, c, s, hj, ex, ey)
+        hj = self._hj0_px * (1.0 - sw.bend_foreshortening * bend) * along
+        hb = self._hb_px * along
+        half_len = hj + 2.0 * hb
+        ex = abs(c) * half_len + abs(s) * hw
+        ey = abs(s) * half_len + abs(c) * hw
+        return _Pose(cu, cv, c, s, hj, ex, ey, hb, hw, 0.0)
 
     def render(
         self,
@@ -160,6 +184,8 @@ class SwimmerRenderer:
         turn_rate_rad_s: float = 0.0,
         bend_rate_rad_s: float = 0.0,
         noise_offset: int | None = None,
+        tilt_rad: float = 0.0,
+        size_scale: float = 1.0,
     ) -> Rendered:
         """Render the swimmer with its true (un-wobbled) centre at (x_mm, y_mm). RT-safe.
 
@@ -167,7 +193,9 @@ class SwimmerRenderer:
         field_scale = B / reference_field_gauss scales wobble and bend. The rates move the
         body across the exposure (motion blur). noise_offset picks the noise slice (the
         camera draws it per capture so a frame does not depend on when it is read); None
-        draws one from the renderer's own Generator."""
+        draws one from the renderer's own Generator. tilt_rad tilts the body's axis out of
+        the image plane (pi/2: seen end-on, a helix is then a disk); size_scale magnifies the
+        body alone (focus, zoom on the robot; the water is not rescaled)."""
         p = self.p
         g = self.illumination_gain(t_s)
         lut = np.clip(self._levels * np.float32(g) + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
@@ -181,6 +209,8 @@ class SwimmerRenderer:
                 heading_rad + turn_rate_rad_s * tau,
                 bend_phase_rad + bend_rate_rad_s * tau,
                 field_scale,
+                tilt_rad,
+                size_scale,
             )
 
         e_s = self._exposure_s
@@ -190,7 +220,7 @@ class SwimmerRenderer:
             + abs(turn_rate_rad_s) * (self._hj0_px + 2.0 * self._hb_px)
         )
         poses = [pose_at(tau) for tau in self._taus(sweep_px)]
-        mid = self._pose(x_mm, y_mm, heading_rad, bend_phase_rad, field_scale)
+        mid = self._pose(x_mm, y_mm, heading_rad, bend_phase_rad, field_scale, tilt_rad, size_scale)
         ends = (pose_at(-0.5 * e_s), pose_at(0.5 * e_s)) if e_s > 0.0 else (mid,)
         outline = (*poses, *ends)
         bbox = (
@@ -213,7 +243,11 @@ class SwimmerRenderer:
             n = img.size
             cv2.add(img, sc.noise_pos_u8[k : k + n].reshape(h_img, w_img), dst=img)
             cv2.subtract(img, sc.noise_neg_u8[k : k + n].reshape(h_img, w_img), dst=img)
-        return Rendered(img, (mid.cu, mid.cv), bbox, g)
+        if p.body_shape == "helix":
+            seen = (2.0 * (mid.hb + mid.hw), 2.0 * mid.hw)
+        else:
+            seen = (2.0 * (mid.hj + 2.0 * mid.hb), 2.0 * mid.hw)
+        return Rendered(img, (mid.cu, mid.cv), bbox, g, seen)
 
     def _draw_body(
         self, img: np.ndarray, poses: list[_Pose], u0: int, v0: int, u1: int, v1: int, g: float
@@ -223,11 +257,27 @@ class SwimmerRenderer:
         cov_j = np.zeros_like(cov_b)
         us = np.arange(u0, u1, dtype=np.float32)[None, :]
         vs = np.arange(v0, v1, dtype=np.float32)[:, None]
-        hb, hw = self._hb_px, self._hw_px
         t_px = self.p.outline_px
+        helix = self.p.body_shape == "helix"
+        pitch = np.float32(_TWO_PI / (self.p.helix_pitch_mm * self._k))
         for q in poses:
+            hb, hw = q.hb, q.hw
             if t_px > 0.0:
-                cov_b += _outline_coverage(us, vs, q, q.hj + 2.0 * hb, hw, t_px)
+                half_len = hb + hw if helix else q.hj + 2.0 * hb
+                cov_b += _outline_coverage(us, vs, q, half_len, hw, t_px)
+                continue
+            if helix:
+                du = us - np.float32(q.cu)
+                dv = vs - np.float32(q.cv)
+                a = du * np.float32(q.c) + dv * np.float32(q.s)
+                b = dv * np.float32(q.c) - du * np.float32(q.s)
+                # capsule: distance to the axis segment, anti-aliased over a pixel
+                d = np.hypot(np.maximum(np.abs(a) - np.float32(hb), 0.0), b)
+                cov = np.clip(np.float32(hw + 0.5) - d, 0.0, 1.0)
+                # helical bands along the axis: joint_gray at their crests, body_gray between
+                band = np.float32(0.5 * q.band) * (np.float32(1.0) + np.cos(a * pitch))
+                cov_j += cov * band
+                cov_b += cov * (np.float32(1.0) - band)
                 continue
             du = us - np.float32(q.cu)
             dv = vs - np.float32(q.cv)
@@ -325,4 +375,4 @@ class ColourSwimmerRenderer:
         ]  # fmt: skip
         first = outs[0]
         return Rendered(cv2.merge([o.image for o in outs]), first.centre_px, first.bbox_px,
-                        first.gain)  # fmt: skip
+                        first.gain, first.size_px)  # fmt: skip

@@ -15,7 +15,10 @@ Frames 1.. are scored. Per tracker and scenario:
                of Table I's "accuracy rate"; also the fraction within 1 px
     success    fraction of frames with IoU(box, true box) >= 0.5
     heading    p95 of |heading error| in degrees (a frame without a heading counts 180);
-               only for trackers that report one (MSFTM, MeanShift)
+               only for trackers that report one (MSFTM, MeanShift), over the frames whose
+               body has an axis; where it has none (a helix seen end-on) "no heading" is
+               right: no_heading_no_axis is the fraction of those frames without one
+    iou        mean IoU of the box with the true box (the box follows the apparent size)
     losses     failure episodes (centre error > 1 mm or flagged lost); unrecovered: the run
                ends inside one
     time       update() per frame, median and p99 ms, on the wall clock (sim_hal.WallClock),
@@ -76,6 +79,7 @@ class Track:
     lost: list[bool] = field(default_factory=list)
     time_ns: list[int] = field(default_factory=list)
     cpu_ns: list[int] = field(default_factory=list)
+    no_axis_ok: list[bool] = field(default_factory=list)
     has_heading: bool = False
     error: str = ""
 
@@ -115,6 +119,7 @@ def metrics(t: Track) -> dict[str, object]:
         within_1px=float(np.mean(e <= 1.0)),
         precision_20px=float(np.mean(e <= PRECISION_PX)),
         success=float(np.mean(np.asarray(t.iou) >= 0.5)),
+        iou_mean=float(np.mean(t.iou)),
         center_err_mean_px=float(e.mean()),
         center_err_p95_px=float(np.percentile(e, 95)),
         center_err_max_px=float(e.max()),
@@ -131,6 +136,8 @@ def metrics(t: Track) -> dict[str, object]:
         h = np.asarray(t.head_deg, dtype=np.float64)
         out["heading_p95_deg"] = float(np.percentile(h, 95))
         out["heading_mean_deg"] = float(h.mean())
+    if t.has_heading and t.no_axis_ok:
+        out["no_heading_no_axis"] = float(np.mean(t.no_axis_ok))
     return out
 
 
@@ -144,6 +151,7 @@ def pooled(tracks: Iterable[Track]) -> Track:
         p.time_ns += t.time_ns
         p.cpu_ns += t.cpu_ns
         p.head_deg += t.head_deg
+        p.no_axis_ok += t.no_axis_ok
         p.has_heading &= t.has_heading
     return p
 
@@ -151,11 +159,13 @@ def pooled(tracks: Iterable[Track]) -> Track:
 # ----------------------------------------------------------------------------- running
 @dataclass(frozen=True)
 class Truth:
-    """What the scorer needs of one frame: centre (px), box (x, y, w, h), heading or None."""
+    """What the scorer needs of one frame: centre (px), box (x, y, w, h), heading or None,
+    and whether the body has an axis (None: either answer is right)."""
 
     center: tuple[float, float]
     bbox: tuple[float, float, float, float]
     heading: float | None
+    has_axis: bool | None = True
 
 
 class ThreadCpuClock:
@@ -202,9 +212,11 @@ def run_tracker(
         t.err_px.append(math.hypot(cx - gt.center[0], cy - gt.center[1]))
         t.iou.append(iou(r.bbox, gt.bbox))  # type: ignore[attr-defined]
         t.lost.append(bool(r.lost))  # type: ignore[attr-defined]
-        if t.has_heading and gt.heading is not None:
-            h = r.heading  # type: ignore[attr-defined]
+        h = getattr(r, "heading", None)
+        if t.has_heading and gt.heading is not None and gt.has_axis:
             t.head_deg.append(180.0 if h is None else abs(math.degrees(wrap_angle(h - gt.heading))))
+        elif t.has_heading and gt.has_axis is False:
+            t.no_axis_ok.append(h is None)
     return t
 
 
@@ -221,7 +233,7 @@ def run_sequence(
 
 def suite_frames(name: str, n_frames: int, seed: int) -> Iterator[tuple[np.ndarray, Truth]]:
     for image, gt in build(name, n_frames, seed).frames():
-        yield image, Truth(gt.center_px, gt.bbox, gt.heading_rad)
+        yield image, Truth(gt.center_px, gt.bbox, gt.heading_rad, gt.has_axis)
 
 
 def read_gt(path: Path) -> list[tuple[float, float, float, float]]:
@@ -300,6 +312,8 @@ def table(results: dict[str, dict[str, dict]], totals: dict[str, dict], labels: 
         ("Accuracy rate, <= 1 mm (%)", "accuracy", True),
         ("Within 1 px (%)", "within_1px", True),
         ("Success, IoU >= 0.5 (%)", "success", True),
+        ("Box IoU, mean (%)", "iou_mean", True),
+        ("No heading where no axis (%)", "no_heading_no_axis", True),
         ("Heading error p95 (deg)", "heading_p95_deg", False),
         ("Losses (unrecovered)", None, False),
         ("Identification time median (ms)", "time_median_ms", False),
@@ -321,7 +335,7 @@ def table(results: dict[str, dict[str, dict]], totals: dict[str, dict], labels: 
                 cells.append(_fmt(t.get(m), pct))
         lines.append(f"{title:{w0}s}" + "".join(f"{c:>12s}" for c in cells))
     lines.append("")
-    hdr = ("scenario", "tracker", "acc%", "1px%", "IoU%", "err_mean", "err_p95", "head95",
+    hdr = ("scenario", "tracker", "acc%", "1px%", "IoU%", "mIoU%", "err_mean", "err_p95", "head95",
            "losses", "unrec", "ms_med", "ms_p99", "cpu_med", "cpu_p99")  # fmt: skip
     ws = max([13, *(len(s) + 1 for s in results)])  # a lab's sequence names may be long
     lines.append(f"{hdr[0]:{ws}s}{hdr[1]:12s}" + "".join(f"{h:>9s}" for h in hdr[2:]))
@@ -332,6 +346,7 @@ def table(results: dict[str, dict[str, dict]], totals: dict[str, dict], labels: 
                 continue
             cells = (
                 _fmt(m["accuracy"], True), _fmt(m["within_1px"], True), _fmt(m["success"], True),
+                _fmt(m["iou_mean"], True),
                 _fmt(m["center_err_mean_px"]), _fmt(m["center_err_p95_px"]),
                 _fmt(m.get("heading_p95_deg")), str(m["losses"]), _fmt(m["unrecovered"]),
                 _fmt(m["time_median_ms"], nd=3), _fmt(m["time_p99_ms"], nd=3),

@@ -51,6 +51,9 @@ DISH_RADIUS_MM = 50.0
 PHYSICS_DT_S = 1e-3
 WAYPOINT_RADIUS_MM = 44.0
 _DEG = math.pi / 180.0
+# the seen outline has an axis from this length / width, none up to the second
+AXIS_RATIO = 2.0
+NO_AXIS_RATIO = 1.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +64,9 @@ class GroundTruth:
     heading_rad: swim direction, from +u towards +v, [-pi, pi).
     bbox: (x, y, w, h) px, axis-aligned box of the body outline over the exposure.
     occluded: part of the body is hidden this frame (occlusion scenario).
+    has_axis: the outline as seen has an axis (length >= AXIS_RATIO widths): a heading is
+              expected; False: it has none (seen end-on, <= NO_AXIS_RATIO widths): "no
+              heading" is expected; None in between (either answer is right).
     """
 
     index: int
@@ -69,6 +75,7 @@ class GroundTruth:
     heading_rad: float
     bbox: tuple[float, float, float, float]
     occluded: bool = False
+    has_axis: bool | None = True
 
 
 @dataclass(frozen=True)
@@ -355,6 +362,11 @@ class ScenarioSpec:
     fast_turns: bool = False
     trouble: str = ""
     defocus_px: float = 0.0
+    # tumbling: the axis tilts out of the image plane, end-on at 1/(2 tumble_hz) s, flat again
+    # at 1/tumble_hz s; zoom: the body's magnification 1 + zoom sin^2(pi t / zoom_period_s)
+    tumble_hz: float = 0.0
+    zoom: float = 0.0
+    zoom_period_s: float = 3.0
     # BGR frames: the camera of each channel (B, G, R); camera is then the green one
     bgr: tuple[SimCameraParams, SimCameraParams, SimCameraParams] | None = None
 
@@ -441,6 +453,19 @@ SPECS: dict[str, ScenarioSpec] = {
             trouble="glare",
         ),  # fmt: skip
         ScenarioSpec(
+            "tumbling",
+            "helix (body 50, bands 120) tumbling at 0.5 Hz: seen from side-on to end-on (a"
+            " disk, no heading) and back",
+            replace(_REF, body_shape="helix", joint_gray=120.0),
+            tumble_hz=0.5,
+        ),  # fmt: skip
+        ScenarioSpec(
+            "zoom",
+            "the body's magnification 1 -> 1.6 -> 1 over 3 s (focus/zoom on the robot)",
+            _REF,
+            zoom=0.6,
+        ),  # fmt: skip
+        ScenarioSpec(
             "colour",
             "BGR frames: red-brown robot on green water of the same luminance (gray contrast"
             " ~0; red +130, green -65)",
@@ -504,6 +529,15 @@ class ScenarioRun:
             occlusion_window(n_frames) if spec.trouble == "tweezers" else (math.inf, math.inf)
         )
 
+    def tilt_rad(self, t_s: float) -> float:
+        """The axis' tilt out of the image plane at t_s (tumbling scenario; else 0)."""
+        return 0.5 * math.pi * math.sin(math.pi * self.spec.tumble_hz * t_s) ** 2
+
+    def size_scale(self, t_s: float) -> float:
+        """The body's magnification at t_s (zoom scenario; else 1)."""
+        sp = self.spec
+        return 1.0 + sp.zoom * math.sin(math.pi * t_s / sp.zoom_period_s) ** 2
+
     def frames(self) -> Iterator[tuple[np.ndarray, GroundTruth]]:
         """Render the frames in order: (Mono8 image, or BGR for a colour scenario; ground
         truth). Not RT-safe."""
@@ -521,8 +555,12 @@ class ScenarioRun:
                 vy_mm_s=float(tr.vy_mm_s[k]),
                 turn_rate_rad_s=float(tr.turn_rate_rad_s[k]),
                 bend_rate_rad_s=2.0 * math.pi * float(tr.f_hz[k]),
+                tilt_rad=self.tilt_rad(t),
+                size_scale=self.size_scale(t),
             )
             u0, v0, u1, v1 = out.bbox_px
+            ratio = out.size_px[0] / max(out.size_px[1], 1e-9)
+            axis = True if ratio >= AXIS_RATIO else (False if ratio <= NO_AXIS_RATIO else None)
             yield (
                 out.image,
                 GroundTruth(
@@ -532,6 +570,7 @@ class ScenarioRun:
                     wrap_angle(self.cal.heading_to_px(float(tr.heading_rad[k]))),
                     (u0, v0, u1 - u0, v1 - v0),
                     self._occluded[0] <= t < self._occluded[1],
+                    axis,
                 ),
             )
 

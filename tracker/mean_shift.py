@@ -381,6 +381,12 @@ class MeanShift:
         # keeps the direction continuous (the 180-degree ambiguity of a symmetric body)
         return None if blob is None else wrap_angle(pred + blob.axis_rad)
 
+    def _box_size(self) -> tuple[float, float]:
+        """(length, width) px of the box reported around the body: the model's."""
+        m = self.model
+        assert m is not None
+        return m.body.length_px, m.body.width_px
+
     def _result(
         self,
         center: tuple[float, float],
@@ -395,7 +401,7 @@ class MeanShift:
         m = self.model
         assert m is not None
         a = heading if heading is not None else self._heading
-        bbox = rotated_bbox(center[0], center[1], a, m.body.length_px, m.body.width_px)
+        bbox = rotated_bbox(center[0], center[1], a, *self._box_size())
         return TrackResult(
             center, bbox, heading, min(max(score, 0.0), 1.0), False, rho, ncc, accepted,
             iterations, ms_center,

@@ -14,15 +14,17 @@ updated only when N is high, and always keeps a share of T_0 (drift guard).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
 
-from tracker.geometry import apply, border_level, rotated_patch
+from tracker.geometry import apply, border_level, rotated_bbox, rotated_patch
 from tracker.mean_shift import MeanShift, mean_shift
 from tracker.redetect import headings_to_try
 from tracker.result import TrackResult
-from tracker.target import DARK, BodyPose
+from tracker.scale import SizeTracker, probe_shape, seen_size
+from tracker.target import DARK, BodyPose, TrackerInitError, measure_body
 from tracker.template import TemplateModel, match
 
 # growth of the body footprint that limits the heading moments, px
@@ -63,6 +65,9 @@ class MSFTM(MeanShift):
         u = np.abs(np.arange(tw, dtype=np.float32) - 0.5 * (tw - 1))
         v = np.abs(np.arange(th, dtype=np.float32) - 0.5 * (th - 1))
         self._footprint = ((v[:, None] <= half_w) & (u[None, :] <= half_l)).astype(np.float32)
+        # the seen size as the probe measures it here is the reference of the box's scale
+        ref = self._probe(image, b.cx, b.cy, b.heading_rad, b.length_px, b.width_px)
+        self._size = SizeTracker(*(ref or (b.length_px, b.width_px)))
 
     def _flip_direction(self) -> None:
         super()._flip_direction()
@@ -89,8 +94,20 @@ class MSFTM(MeanShift):
         p = self.params
         return r.bhattacharyya < p.lost_bhattacharyya and not r.ncc >= p.lost_ncc
 
+    def _box_size(self) -> tuple[float, float]:
+        """The model's size times the seen size's change since the model was built."""
+        m = self.model
+        assert m is not None
+        s = self._size
+        lm, wm = s.model
+        return m.body.length_px * s.length_px / lm, m.body.width_px * s.width_px / wm
+
     def _commit(self, image: np.ndarray, r: TrackResult) -> None:
         super()._commit(image, r)
+        # (not for a hollow body yet: the probe's filled outline is not a reliable size under
+        # glare, and its rebuilds lost the outline scenario's body)
+        if self._fill_kernel is None and r.bhattacharyya >= self.params.lost_bhattacharyya:
+            self._follow_size(image, r)
         # T_k follows the body only on a confident match at a measured heading
         if r.template_accepted and r.ncc >= self.params.template_update_threshold:
             a = _OFFSET_BLEND
@@ -196,3 +213,56 @@ class MSFTM(MeanShift):
         e = k.shape[0]
         big = cv2.copyMakeBorder(patch, e, e, 0, 0, cv2.BORDER_REPLICATE)
         return cv2.morphologyEx(big, op, k, borderType=cv2.BORDER_REPLICATE)[e:-e]
+
+    # ------------------------------------------------------------------ scale
+    def _probe(
+        self, image: np.ndarray, cx: float, cy: float, heading: float, length: float, width: float
+    ) -> tuple[float, float] | None:
+        """Seen (length, width) px of the body at (cx, cy) along heading (tracker.scale), in
+        a probe patch about 1.6 x the size given. RT-safe (one small patch)."""
+        m = self.model
+        assert m is not None
+        pw, ph = probe_shape(length, width)
+        patch = self._look(rotated_patch(image, cx, cy, heading, pw, ph)[0])
+        thr = m.body_threshold(border_level(patch), self.params.contrast_fraction)
+        return seen_size(m.polarity * (thr - patch.astype(np.float32)) > 0.0)
+
+    def _follow_size(self, image: np.ndarray, r: TrackResult) -> None:
+        """Measure the seen size on a good frame; rebuild the model when it has changed by
+        more than tracker.scale.REBUILD_RATIO (a tumbling or zoomed robot). RT-safe except
+        for the rebuild (an init's measurement, a few per size change)."""
+        heading = r.heading if r.heading is not None else self._heading
+        length, width = self._box_size()
+        got = self._probe(image, r.center[0], r.center[1], heading, length, width)
+        if got is None:
+            return
+        self._size.update(got)
+        if self._size.rebuild_due():
+            self._rebuild(image, r)
+
+    def _rebuild(self, image: np.ndarray, r: TrackResult) -> None:
+        """A new target model (histograms, template, kernel) measured on this frame at the
+        tracked pose, the track's motion state kept. Not RT-safe."""
+        m = self.model
+        assert m is not None
+        p = self.params
+        length, width = self._box_size()
+        heading = r.heading if r.heading is not None else self._heading
+        box = rotated_bbox(r.center[0], r.center[1], heading, 1.3 * length + 8.0,
+                           1.3 * width + 8.0)  # fmt: skip
+        kind = "dark" if m.polarity == DARK else "bright"
+        try:
+            body = measure_body(image, box, p.contrast_fraction, heading, kind,
+                                p.min_contrast_gray)  # fmt: skip
+        except TrackerInitError:
+            # keep the model; try again once the size has moved on by another step
+            self._size.rebuilt(self._size.length_px, self._size.width_px)
+            return
+        if r.heading is None:
+            # no axis seen now (end-on): the body frame keeps the track's heading
+            body = replace(body, heading_rad=self._heading)
+        keep = (self._center, self._heading, self._turn, self._along, self._velocity,
+                self._low, self._frame_level0)  # fmt: skip
+        self._start(image, body)
+        (self._center, self._heading, self._turn, self._along, self._velocity, self._low,
+         self._frame_level0) = keep  # fmt: skip

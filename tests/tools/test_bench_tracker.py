@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tools import bench_tracker as bt
-from tools.baselines import from_pixel_box, to_pixel_box, tracker_specs
+from tools.baselines import Estimate, TrackerSpec, from_pixel_box, to_pixel_box, tracker_specs
 from tools.challenge_suite import SCENARIOS, SPECS, build, occlusion_window
 
 
@@ -252,3 +252,28 @@ def test_bench_cli_refuses_a_folder_without_otb_sequences(tmp_path):
         bt.main(["--sequences", str(tmp_path), "--out", str(tmp_path / "o")],
                 clock=StepClock(), cpu_clock=StepClock())  # fmt: skip
     assert e.value.code == 2
+
+
+def test_heading_is_scored_where_the_body_has_an_axis_and_no_heading_where_it_has_none():
+    class Fixed:
+        """A tracker that reports heading 0.1 rad while the truth has an axis, else none."""
+
+        def __init__(self, truths):
+            self.truths = iter(truths[1:])
+
+        def init(self, image, bbox, heading_rad=None):
+            return None
+
+        def update(self, image):
+            gt = next(self.truths)
+            return Estimate(gt.center, gt.bbox, 0.1 if gt.has_axis else None, 1.0, False)
+
+    img = np.zeros((8, 8), np.uint8)
+    truths = [bt.Truth((4.0, 4.0), (2.0, 2.0, 4.0, 4.0), 0.0, a)
+              for a in (True, True, None, False, False)]  # fmt: skip
+    spec = TrackerSpec("x", "X", lambda: Fixed(truths), heading=True)
+    t = bt.run_tracker(iter((img, g) for g in truths), spec, StepClock(), StepClock())
+    m = bt.metrics(t)
+    # scored: the frame with an axis (5.7 deg off) and the two without one (no heading: right)
+    assert t.head_deg == pytest.approx([5.7295780], abs=1e-6)
+    assert m["no_heading_no_axis"] == 1.0 and m["iou_mean"] == 1.0

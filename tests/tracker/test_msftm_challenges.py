@@ -22,31 +22,35 @@ SUBPIXEL_PX = {"outline": 2.0}
 def _run(name: str):
     run = build(name, N_FRAMES, SEED)
     tr = MSFTM()
-    err, head, lost, occluded = [], [], [], []
+    err, head, lost, occluded, no_axis = [], [], [], [], []
     for image, gt in run.frames():
         if gt.index == 0:
             tr.init(image, gt.bbox, heading_rad=gt.heading_rad)
             continue
         r = tr.update(image)
         err.append(math.hypot(r.center[0] - gt.center_px[0], r.center[1] - gt.center_px[1]))
-        head.append(
-            180.0
-            if r.heading is None
-            else abs(math.degrees(wrap_angle(r.heading - gt.heading_rad)))
-        )
+        if gt.has_axis:  # a heading is expected: a missing one counts 180 deg
+            head.append(
+                180.0
+                if r.heading is None
+                else abs(math.degrees(wrap_angle(r.heading - gt.heading_rad)))
+            )
+        elif gt.has_axis is False:  # seen end-on: "no heading", not a wrong one
+            no_axis.append(r.heading is None)
         lost.append(r.lost)
         occluded.append(gt.occluded)
-    return run, np.array(err), np.array(head), np.array(lost), np.array(occluded)
+    return run, np.array(err), np.array(head), np.array(lost), np.array(occluded), no_axis
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_msftm_meets_the_accuracy_targets_in_every_challenge_scenario(name):
-    _, err, head, lost, occluded = _run(name)
+    _, err, head, lost, occluded, no_axis = _run(name)
     assert err.size == N_FRAMES - 1
     # issue 3: >= 99 % of frames within 1 mm, heading p95 <= 3 deg, no loss
     assert np.mean(err <= 1.0 * PX_PER_MM) >= 0.99
     assert np.percentile(head, 95) <= 3.0
     assert not lost.any()
+    assert all(no_axis)
     # and far better than the 1 mm: sub-pixel whenever the whole body is in view
     clear = ~occluded
     px = SUBPIXEL_PX.get(name, 1.0)
@@ -55,9 +59,15 @@ def test_msftm_meets_the_accuracy_targets_in_every_challenge_scenario(name):
 
 
 def test_occlusion_bends_the_estimate_by_pixels_only_and_it_recovers_afterwards():
-    run, err, _, _, occluded = _run("occlusion")
+    run, err, _, _, occluded, _ = _run("occlusion")
     t0, t1 = occlusion_window(N_FRAMES)
     assert occluded.sum() == round((t1 - t0) * run.fps)  # the tweezers stay 1 s
     assert err[occluded].max() < 5.0
     after = err[~occluded][-10:]  # the last frames, once the tweezers are gone
     assert after.max() < 1.0
+
+
+def test_a_tumbling_helix_seen_end_on_gives_no_heading_and_the_box_follows_its_size():
+    run, err, head, _, _, no_axis = _run("tumbling")
+    assert len(no_axis) > 10  # the run passes end-on (a disk)
+    assert all(no_axis) and np.percentile(head, 95) <= 3.0
