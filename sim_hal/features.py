@@ -12,6 +12,7 @@ scales its brightness with the illumination gain like the rest of the scene.
     ExtraBlur    defocus around the swimmer (Gaussian, ROI only)
     Glare        a soft bright specular patch crossing the dish (additive, saturating)
     BurnedInText a frame-time stamp and a scale bar burned into the image (microscope style)
+    Twin         a second swimmer of the same look swimming straight past (a similar object)
 """
 
 from __future__ import annotations
@@ -259,3 +260,45 @@ class BurnedInText:
         cv2.rectangle(image, (x1 - self.bar_px, y1 - 8), (x1, y1), self.gray, -1)
         cv2.putText(image, self.bar_label, (x1 - self.bar_px, y1 - 20), font, self.scale,
                     self.gray, th, cv2.LINE_AA)  # fmt: skip
+
+
+class Twin:
+    """A second swimmer like the first (two blocks of body_gray joined by joint_gray, times
+    the gain) at c0 + v t (mm), its axis along its motion: a similar object passing by."""
+
+    def __init__(
+        self,
+        centre_mm: tuple[float, float],
+        velocity_mm_s: tuple[float, float],
+        cal: CameraCalibration,
+        block_length_mm: float = 3.0,
+        joint_length_mm: float = 1.0,
+        width_mm: float = 2.0,
+        body_gray: float = 50.0,
+        joint_gray: float = 110.0,
+    ) -> None:
+        self.centre_mm = centre_mm
+        self.velocity_mm_s = velocity_mm_s
+        self.cal = cal
+        self.heading_rad = math.atan2(velocity_mm_s[1], velocity_mm_s[0])
+        hj, hb, hw = 0.5 * joint_length_mm, block_length_mm, 0.5 * width_mm
+        # (from, to) along the axis, mm: the two blocks and the joint between them
+        self._parts = (((-hj - hb, -hj), body_gray), ((hj, hj + hb), body_gray),
+                       ((-hj, hj), joint_gray))  # fmt: skip
+        self._hw = hw
+
+    def centre_at(self, t_s: float) -> tuple[float, float]:
+        (x, y), (vx, vy) = self.centre_mm, self.velocity_mm_s
+        return x + vx * t_s, y + vy * t_s
+
+    def apply(self, image: np.ndarray, t_s: float, gain: float, body_bbox_px: object) -> None:
+        """RT-safe (three anti-aliased polygons)."""
+        x, y = self.centre_at(t_s)
+        c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
+        hw = self._hw
+        for (a0, a1), gray in self._parts:
+            corners = ((a0, -hw), (a1, -hw), (a1, hw), (a0, hw))
+            pts = [self.cal.to_px(x + c * u - s * v, y + s * u + c * v) for u, v in corners]
+            poly = np.array([[_fx(u), _fx(v)] for u, v in pts], dtype=np.int32)
+            g = int(min(255.0, max(0.0, gray * gain)))
+            cv2.fillPoly(image, [poly], g, cv2.LINE_AA, _SHIFT)

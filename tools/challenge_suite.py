@@ -41,6 +41,7 @@ from sim_hal.features import (
     MovingOccluder,
     MovingShadow,
     Occluder,
+    Twin,
 )
 from sim_hal.params import DisturbanceParams, SimCameraParams, SwimmerParams
 from sim_hal.render import ColourSwimmerRenderer, SceneFeature, SwimmerRenderer
@@ -255,6 +256,9 @@ def _glare(traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration) -
 
 # debris never touches the body (it would be pushed, not swum through): at least this gap
 _DEBRIS_GAP_MM = 0.3
+# a twin passes with at least this gap to the body, its centre this far beside the body's
+_TWIN_GAP_MM = 0.5
+_TWIN_OFFSET_MM = (5.0, 7.0)
 
 
 def _clearance_mm(
@@ -323,6 +327,35 @@ def _debris(
         if _clearance_mm(traj, sw, np.array([p]), vel) - 0.15 >= _DEBRIS_GAP_MM
     ]  # fmt: skip
     out.append(Debris(keep, cal, 0.15, 70.0, vel))
+    return out
+
+
+def _twins(
+    traj: Trajectory, sw: SwimmerParams, rng: np.random.Generator, cal: CameraCalibration
+) -> list[SceneFeature]:
+    """A second swimmer of the same look swimming straight past every 1.5 s from t = 0.5 s,
+    at 6-10 mm/s, its centre 5-7 mm beside the body's when it passes (an edge gap of about
+    1-3 mm at the closest), never touching it."""
+    out: list[SceneFeature] = []
+    t_end = float(traj.t_s[-1])
+    tc = 0.5
+    half = 0.5 * sw.body_length_mm
+    along = np.linspace(-half, half, 15)
+    while tc < t_end + 1.0:
+        x, y, _ = traj.pose_at(min(tc, t_end))
+        for _ in range(30):
+            a = 2.0 * math.pi * rng.random()
+            v = float(rng.uniform(6.0, 10.0))
+            vel = (v * math.cos(a), v * math.sin(a))
+            side = 1.0 if rng.random() < 0.5 else -1.0
+            off = side * float(rng.uniform(*_TWIN_OFFSET_MM))
+            c0 = (x - vel[0] * tc - off * math.sin(a), y - vel[1] * tc + off * math.cos(a))
+            axis = np.column_stack((c0[0] + math.cos(a) * along, c0[1] + math.sin(a) * along))
+            if _clearance_mm(traj, sw, axis, vel) - 0.5 * sw.width_mm >= _TWIN_GAP_MM:
+                out.append(Twin(c0, vel, cal, sw.block_length_mm, sw.joint_length_mm,
+                                sw.width_mm))  # fmt: skip
+                break
+        tc += 1.5
     return out
 
 
@@ -466,6 +499,12 @@ SPECS: dict[str, ScenarioSpec] = {
             zoom=0.6,
         ),  # fmt: skip
         ScenarioSpec(
+            "twin",
+            "a second swimmer of the same look passing 1-3 mm beside the body every 1.5 s",
+            _REF,
+            trouble="twin",
+        ),  # fmt: skip
+        ScenarioSpec(
             "colour",
             "BGR frames: red-brown robot on green water of the same luminance (gray contrast"
             " ~0; red +130, green -65)",
@@ -510,6 +549,8 @@ class ScenarioRun:
             feats += _debris(self.trajectory, self.swimmer, r_feat, self.cal)
         elif spec.trouble == "glare":
             feats += _glare(self.trajectory, r_feat, self.cal)
+        elif spec.trouble == "twin":
+            feats += _twins(self.trajectory, self.swimmer, r_feat, self.cal)
         elif spec.trouble == "text":
             feats.append(BurnedInText(self.cal))
         elif spec.trouble == "tweezers":

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sim_hal import SwimmerParams, SwimmerRenderer
-from sim_hal.features import Debris, ExtraBlur, MovingShadow, Occluder
+from sim_hal.features import Debris, ExtraBlur, MovingShadow, Occluder, Twin
 
 from .helpers import CAM_CAL, CLEAN_CAMERA, darkest_blob_centroid
 
@@ -60,3 +60,16 @@ def test_extra_blur_softens_the_swimmer_edges_but_keeps_its_centre():
     assert np.abs(np.diff(row_b)).max() < 0.5 * np.abs(np.diff(row_s)).max()
     u, v = darkest_blob_centroid(soft.image, WATER)
     assert math.hypot(u - soft.centre_px[0], v - soft.centre_px[1]) < 0.1
+
+
+def test_a_twin_is_a_second_swimmer_of_the_same_look_moving_along_its_axis():
+    twin = Twin((-10.0, 5.0), (8.0, 0.0), CAM_CAL)  # heading +x at 8 mm/s
+    img = np.full((1024, 1280), 170, np.uint8)
+    twin.apply(img, 1.0, 1.0, (0, 0, 0, 0))  # at (-2, 5) mm after 1 s
+    u, v = (round(a) for a in CAM_CAL.to_px(-2.0, 5.0))
+    k = CAM_CAL.px_per_mm
+    assert img[v, u] == 110  # the joint at its centre
+    assert img[v, u + round(2.0 * k)] == 50 and img[v, u - round(2.0 * k)] == 50  # blocks
+    assert img[v, u + round(3.8 * k)] == 170 and img[v + round(1.2 * k), u] == 170
+    dark = (img < 100).sum()
+    assert dark == pytest.approx(2 * 3.0 * 2.0 * k * k, rel=0.05)  # two 3 x 2 mm blocks

@@ -2,25 +2,32 @@
 frames (1.5 s) at the full 1280 x 1024. The benchmark (make bench) runs them at 1000 frames
 against the baselines and times them; here only accuracy is asserted."""
 
+import functools
 import math
 
 import numpy as np
 import pytest
 
 from hal import wrap_angle
+from sim_hal.features import Twin
 from tools.challenge_suite import SCENARIOS, build, occlusion_window
 from tracker import MSFTM
 
 N_FRAMES = 150
 SEED = 11
+# a colour frame costs three renders: a shorter run (test_colour follows it too)
+N_FRAMES_OF = {"colour": 100}
 PX_PER_MM = 10.0
 # the sub-pixel bound where the whole body is in view (px); the transparent body is a 2 px
 # line whose glare-lit side pulls init and the filled match by up to a pixel
 SUBPIXEL_PX = {"outline": 2.0}
 
 
+@functools.cache
 def _run(name: str):
-    run = build(name, N_FRAMES, SEED)
+    """MSFTM through the scenario (cached: the specific tests below reuse the runs of the
+    parametrized one; the arrays are not modified)."""
+    run = build(name, N_FRAMES_OF.get(name, N_FRAMES), SEED)
     tr = MSFTM()
     err, head, lost, occluded, no_axis = [], [], [], [], []
     for image, gt in run.frames():
@@ -45,7 +52,7 @@ def _run(name: str):
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_msftm_meets_the_accuracy_targets_in_every_challenge_scenario(name):
     _, err, head, lost, occluded, no_axis = _run(name)
-    assert err.size == N_FRAMES - 1
+    assert err.size == N_FRAMES_OF.get(name, N_FRAMES) - 1
     # issue 3: >= 99 % of frames within 1 mm, heading p95 <= 3 deg, no loss
     assert np.mean(err <= 1.0 * PX_PER_MM) >= 0.99
     assert np.percentile(head, 95) <= 3.0
@@ -71,3 +78,17 @@ def test_a_tumbling_helix_seen_end_on_gives_no_heading_and_the_box_follows_its_s
     run, err, head, _, _, no_axis = _run("tumbling")
     assert len(no_axis) > 10  # the run passes end-on (a disk)
     assert all(no_axis) and np.percentile(head, 95) <= 3.0
+
+
+def test_a_second_swimmer_passing_close_by_does_not_take_the_track():
+    run, err, _, lost, _, _ = _run("twin")
+    # the twin really comes close: its centre within 7 mm of the body's while it passes
+    twins = [f for f in run.renderer.features if isinstance(f, Twin)]
+    tr = run.trajectory
+    gap = min(
+        math.hypot(*np.subtract(tw.centre_at(float(t)), (x, y)))
+        for tw in twins
+        for t, x, y in zip(tr.t_s, tr.x_mm, tr.y_mm, strict=True)
+    )
+    assert gap < 7.0
+    assert not lost.any() and err.max() < 1.0 * PX_PER_MM
