@@ -236,7 +236,9 @@ def _shadows(traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration)
     return out
 
 
-def _glare(traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration) -> list:
+def _glare(
+    traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration, add_gray: float = 60.0
+) -> list:
     """Specular patches (sigma 2.5 mm, +60 gray) crossing the swimmer every 1.5 s from
     t = 0.4 s at 10-20 mm/s, missing its centre by up to 2 mm."""
     out: list[SceneFeature] = []
@@ -249,7 +251,7 @@ def _glare(traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration) -
         vel = (v * math.cos(a), v * math.sin(a))
         off = float(rng.uniform(-2.0, 2.0))
         c0 = (x - vel[0] * tc - off * math.sin(a), y - vel[1] * tc + off * math.cos(a))
-        out.append(Glare(c0, vel, cal, sigma_mm=2.5, add_gray=60.0))
+        out.append(Glare(c0, vel, cal, sigma_mm=2.5, add_gray=add_gray))
         tc += 1.5
     return out
 
@@ -499,6 +501,13 @@ SPECS: dict[str, ScenarioSpec] = {
             zoom=0.6,
         ),  # fmt: skip
         ScenarioSpec(
+            "glare120",
+            "specular patches +120 gray (the body as bright as the water at their centre),"
+            " sigma 2.5 mm, crossing the body every 1.5 s",
+            _REF,
+            trouble="glare120",
+        ),  # fmt: skip
+        ScenarioSpec(
             "twin",
             "a second swimmer of the same look passing 1-3 mm beside the body every 1.5 s",
             _REF,
@@ -513,7 +522,10 @@ SPECS: dict[str, ScenarioSpec] = {
         ),  # fmt: skip
     )
 }
-SCENARIOS: tuple[str, ...] = tuple(SPECS)
+# not met yet (issue 13: MSFTM well below 99 % within 1 mm), so not in the suite that make
+# test and the benchmark run by default; `--scenarios glare120` scores it
+UNMET_SCENARIOS: tuple[str, ...] = ("glare120",)
+SCENARIOS: tuple[str, ...] = tuple(n for n in SPECS if n not in UNMET_SCENARIOS)
 # the seven scenarios of the first suite (dark reference swimmer; kept no worse)
 ORIGINAL_SCENARIOS: tuple[str, ...] = SCENARIOS[:7]
 
@@ -549,6 +561,8 @@ class ScenarioRun:
             feats += _debris(self.trajectory, self.swimmer, r_feat, self.cal)
         elif spec.trouble == "glare":
             feats += _glare(self.trajectory, r_feat, self.cal)
+        elif spec.trouble == "glare120":
+            feats += _glare(self.trajectory, r_feat, self.cal, 120.0)
         elif spec.trouble == "twin":
             feats += _twins(self.trajectory, self.swimmer, r_feat, self.cal)
         elif spec.trouble == "text":

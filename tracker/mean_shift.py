@@ -79,6 +79,9 @@ def mean_shift(
         ix, iy = round(yx), round(yy)
         c0, r0 = max(ix - half, 0), max(iy - half, 0)
         c1, r1 = min(ix + half + 1, roi.shape[1]), min(iy + half + 1, roi.shape[0])
+        if c1 <= c0 or r1 <= r0:
+            # the kernel lies off the ROI (a seed off the frame's edge): nothing to weigh
+            break
         b = b_roi[r0:r1, c0:c1]
         # X_i - Y for the window's columns and rows
         dx = off[c0 - ix + half : n_off - (ix + half + 1 - c1)] + np.float32(ix - yx)

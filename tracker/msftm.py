@@ -41,6 +41,8 @@ _REDETECT_HEADINGS = 12
 # a body whose clearly-body pixels cover less than this fraction of its measured rectangle is
 # hollow (a transparent robot seen as an outline): it is matched filled (MSFTM._look)
 _HOLLOW_FILL = 0.5
+# the seen size is measured only on frames where T_k matched at least this well
+_SIZE_NCC = 0.7
 
 
 class MSFTM(MeanShift):
@@ -106,7 +108,8 @@ class MSFTM(MeanShift):
         super()._commit(image, r)
         # (not for a hollow body yet: the probe's filled outline is not a reliable size under
         # glare, and its rebuilds lost the outline scenario's body)
-        if self._fill_kernel is None and r.bhattacharyya >= self.params.lost_bhattacharyya:
+        # only where T_k matched well: a body half washed out by glare is not a smaller body
+        if self._fill_kernel is None and r.template_accepted and r.ncc >= _SIZE_NCC:
             self._follow_size(image, r)
         # T_k follows the body only on a confident match at a measured heading
         if r.template_accepted and r.ncc >= self.params.template_update_threshold:

@@ -93,3 +93,19 @@ def test_init_refuses_a_bad_image_with_a_reason(box):
 def test_the_property_test_started_trackers_on_blobs_of_both_polarities():
     # runs after the property test in this module (pytest keeps file order)
     assert {"blob", "bright_blob"} <= set(_INITS)
+
+
+def test_update_with_a_prediction_off_the_frame_does_not_raise():
+    # found by the +120 glare run: a lost track's prediction 37 px above the frame put the
+    # mean-shift kernel off its clipped ROI (a negative slice), and update raised
+    img = _frame("blob", (240, 320), 3)
+    tr = MSFTM()
+    blob = np.argwhere(img < 110)
+    (y0, x0), (y1, x1) = blob.min(axis=0), blob.max(axis=0)
+    tr.init(img, (x0 - 4, y0 - 4, x1 - x0 + 9, y1 - y0 + 9))
+    # every distance off each edge: some put the kernel off an ROI that is not yet empty
+    priors = [p for d in range(1, 80, 2) for p in ((160.0, -d), (-d, 120.0), (320.0 + d, 120.0),
+                                                    (160.0, 240.0 + d))]  # fmt: skip
+    for prior in priors:
+        r = tr.update(img, prior=prior)
+        assert all(math.isfinite(v) for v in r.center)
