@@ -25,15 +25,18 @@ Frames 1.. are scored. Per tracker and scenario:
                and the same in this thread's CPU time (the machine may be shared: the load
                average is recorded); OpenCV runs single-threaded unless --cv-threads says
 
-Writes DIR/bench.json and DIR/precision.png (fraction of frames within a centre-error
-threshold, per tracker, per scenario and pooled) and prints a table like the paper's
+Writes DIR/bench.json and DIR/precision.png (unless --no-plot; fraction of frames within a
+centre-error threshold, per tracker, per scenario and pooled) and prints a table like the paper's
 Table I. --video/--gt scores a recording: gt has one `x,y,w,h` line per frame (integer pixel
 box, top-left pixel x, y, OpenCV/OTB style, 0-based; commas, tabs or spaces).
 --sequences DIR scores a lab's own recordings in the OTB layout: DIR/<name>/img/*.jpg|png
 (frames in name order) and DIR/<name>/groundtruth_rect.txt (as --gt), one sequence per
 folder; the tracking literature's precision (centre error <= 20 px) and success (IoU >= 0.5)
 are reported per sequence and pooled; a tracker whose init refuses a sequence is reported
-with its reason (no frame of it scored).
+with its reason (no frame of it scored). CSRT and KCF (the `bench` extra) run beside MSFTM
+in the same run, and MSFTM's speed-up and precision/success gains over each are reported
+(msftm_vs_csrt, msftm_vs_kcf). tools.make_sequences renders the challenge scenarios in this
+layout.
 """
 
 from __future__ import annotations
@@ -413,6 +416,7 @@ def main(
     ap.add_argument("--gt", type=Path, help="ground truth of --video (x,y,w,h per line)")
     ap.add_argument("--sequences", type=Path, help="score OTB-layout recordings under DIR")
     ap.add_argument("--cv-threads", type=int, default=1, help="cv2.setNumThreads (default 1)")
+    ap.add_argument("--no-plot", action="store_true", help="do not draw precision.png")
     a = ap.parse_args(argv)
     if (a.video is None) != (a.gt is None):
         ap.error("--video and --gt go together")
@@ -496,16 +500,24 @@ def _run(a: argparse.Namespace, ap: argparse.ArgumentParser, clock: Clock, cpu_c
         "results": results,
         "totals": totals,
     }
-    if "msftm" in totals and "csrt" in totals:
-        m, c = totals["msftm"], totals["csrt"]
+    # MSFTM against OpenCV's CSRT and KCF in the same run (issue 13's targets: precision and
+    # success at least theirs, at >= 20 x their speed)
+    for other in ("csrt", "kcf"):
+        if "msftm" not in totals or other not in totals:
+            continue
+        m, c = totals["msftm"], totals[other]
         if "time_median_ms" in m and "time_median_ms" in c:
-            doc["msftm_vs_csrt"] = {
+            doc[f"msftm_vs_{other}"] = {
                 "speedup_median": c["time_median_ms"] / m["time_median_ms"],
+                "cpu_speedup_median": c["cpu_median_ms"] / m["cpu_median_ms"],
                 "accuracy_gain": m["accuracy"] - c["accuracy"],
+                "precision_gain": m["precision_20px"] - c["precision_20px"],
+                "success_gain": m["success"] - c["success"],
             }
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "bench.json").write_text(json.dumps(doc, indent=2))
-    precision_plot(tracks, labels, a.out / "precision.png")
+    if not a.no_plot:
+        precision_plot(tracks, labels, a.out / "precision.png")
     print(table(results, totals, labels))
     if a.sequences is not None:
         print(f"\nprecision (centre error <= {PRECISION_PX:g} px) / success (IoU >= 0.5), %")
@@ -514,9 +526,16 @@ def _run(a: argparse.Namespace, ap: argparse.ArgumentParser, clock: Clock, cpu_c
             cells = [f"{labels[k]} {_fmt(per[k].get('precision_20px'), True)}/"
                      f"{_fmt(per[k].get('success'), True)}" for k in per]  # fmt: skip
             print(f"{n:<16} " + "  ".join(cells))
+    for other in ("csrt", "kcf"):
+        v = doc.get(f"msftm_vs_{other}")
+        if v:
+            print(f"MSFTM vs {other.upper()}: {v['cpu_speedup_median']:.1f} x faster (CPU median),"
+                  f" precision {100 * v['precision_gain']:+.1f} %, success"
+                  f" {100 * v['success_gain']:+.1f} %")  # fmt: skip
     print(f"\n{DEFINITION}")
     print(f"load average {load0} -> {doc['machine']['loadavg_end']}, {wall_s:.0f} s; "
-          f"wrote {a.out / 'bench.json'} and {a.out / 'precision.png'}")  # fmt: skip
+          f"wrote {a.out / 'bench.json'}" + ("" if a.no_plot else
+          f" and {a.out / 'precision.png'}"))  # fmt: skip
     return 0
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from tools import bench_tracker as bt
+from tools import make_sequences
 from tools.baselines import Estimate, TrackerSpec, from_pixel_box, to_pixel_box, tracker_specs
 from tools.challenge_suite import SCENARIOS, SPECS, build, occlusion_window
 
@@ -206,7 +207,7 @@ def test_bench_cli_scores_a_recorded_video_with_otb_ground_truth(tmp_path, capsy
     assert ok and np.array_equal(back[:, :, 0], first)
     out = tmp_path / "out"
     argv = ["--video", str(video), "--gt", str(gt_file), "--trackers", "msftm,camshift",
-            "--out", str(out)]  # fmt: skip
+            "--out", str(out), "--no-plot"]  # fmt: skip
     assert bt.main(argv, clock=StepClock(), cpu_clock=StepClock()) == 0
     doc = json.loads((out / "bench.json").read_text())
     assert doc["source"] == "video"
@@ -236,7 +237,7 @@ def test_bench_cli_scores_otb_layout_sequences_with_precision_and_success(tmp_pa
         (root / name / "groundtruth_rect.txt").write_text("\n".join(lines))
     (root / "not_a_sequence").mkdir()
     out = tmp_path / "out"
-    argv = ["--sequences", str(root), "--trackers", "msftm", "--out", str(out)]
+    argv = ["--sequences", str(root), "--trackers", "msftm", "--out", str(out), "--no-plot"]
     assert bt.main(argv, clock=StepClock(), cpu_clock=StepClock()) == 0
     doc = json.loads((out / "bench.json").read_text())
     assert doc["source"] == "sequences" and set(doc["results"]) == {"dark_swimmer", "bright"}
@@ -277,3 +278,30 @@ def test_heading_is_scored_where_the_body_has_an_axis_and_no_heading_where_it_ha
     # scored: the frame with an axis (5.7 deg off) and the two without one (no heading: right)
     assert t.head_deg == pytest.approx([5.7295780], abs=1e-6)
     assert m["no_heading_no_axis"] == 1.0 and m["iou_mean"] == 1.0
+
+
+def test_rendered_otb_sequences_are_scored_end_to_end_beside_csrt_and_kcf(tmp_path, capsys):
+    root = tmp_path / "seq"
+    assert make_sequences.main([str(root), "--scenarios", "outline,tumbling", "--frames", "8"]) == 0
+    # the layout a lab's recordings take: cropped frames around the robot, OTB boxes
+    first = cv2.imread(str(root / "tumbling" / "img" / "0001.png"), cv2.IMREAD_UNCHANGED)
+    assert first.ndim == 2 and first.shape[0] < 400 and first.shape[1] < 400
+    boxes = (root / "outline" / "groundtruth_rect.txt").read_text().split()
+    assert len(boxes) == 8 and len(sorted((root / "outline" / "img").iterdir())) == 8
+    out = tmp_path / "out"
+    argv = ["--sequences", str(root), "--trackers", "msftm,kcf,csrt", "--out", str(out),
+            "--no-plot"]  # fmt: skip
+    assert bt.main(argv, clock=StepClock(), cpu_clock=StepClock()) == 0
+    doc = json.loads((out / "bench.json").read_text())
+    for name in ("outline", "tumbling"):
+        m = doc["results"][name]["msftm"]
+        assert m["frames"] == 7 and m["precision_20px"] == 1.0 and m["success"] == 1.0
+    specs = tracker_specs()
+    for key in ("kcf", "csrt"):
+        if specs[key].make is None:  # no contrib build here: skipped, and the note says so
+            assert key not in doc["trackers"] and any(key.upper() in n for n in doc["skipped"])
+            continue
+        # in the same run, on the same frames
+        assert all(doc["results"][n][key]["frames"] == 7 for n in ("outline", "tumbling"))
+        assert "speedup_median" in doc[f"msftm_vs_{key}"]
+    assert "precision (centre error <= 20 px)" in capsys.readouterr().out
