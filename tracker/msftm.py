@@ -43,6 +43,11 @@ _REDETECT_HEADINGS = 12
 _HOLLOW_FILL = 0.5
 # the seen size is measured only on frames where T_k matched at least this well
 _SIZE_NCC = 0.7
+# the seen size is measured on every this-many-th committed frame (0.05 s at 100 fps)
+_SIZE_EVERY = 5
+# ... and only where the probe's four edges see the water within this fraction of its level
+# (a wider spread is a step, the dish rim, not a gradient)
+_SIZE_EVEN_LIGHT = 0.1
 
 
 class MSFTM(MeanShift):
@@ -70,6 +75,9 @@ class MSFTM(MeanShift):
         # the seen size as the probe measures it here is the reference of the box's scale
         ref = self._probe(image, b.cx, b.cy, b.heading_rad, b.length_px, b.width_px)
         self._size = SizeTracker(*(ref or (b.length_px, b.width_px)))
+        self._size_count = 0
+        # no probe here (uneven light): the first one that succeeds becomes the reference
+        self._size_ref_pending = ref is None
 
     def _flip_direction(self) -> None:
         super()._flip_direction()
@@ -108,8 +116,14 @@ class MSFTM(MeanShift):
         super()._commit(image, r)
         # (not for a hollow body yet: the probe's filled outline is not a reliable size under
         # glare, and its rebuilds lost the outline scenario's body)
-        # only where T_k matched well: a body half washed out by glare is not a smaller body
-        if self._fill_kernel is None and r.template_accepted and r.ncc >= _SIZE_NCC:
+        # only where T_k matched well (a body half washed out by glare is not a smaller body),
+        # and every _SIZE_EVERY-th frame (the size changes slowly against the frame rate)
+        self._size_count += 1
+        if (
+            self._fill_kernel is None and r.template_accepted and r.ncc >= _SIZE_NCC
+            and self._size_count >= _SIZE_EVERY
+        ):  # fmt: skip
+            self._size_count = 0
             self._follow_size(image, r)
         # T_k follows the body only on a confident match at a measured heading
         if r.template_accepted and r.ncc >= self.params.template_update_threshold:
@@ -227,7 +241,23 @@ class MSFTM(MeanShift):
         assert m is not None
         pw, ph = probe_shape(length, width)
         patch = self._look(rotated_patch(image, cx, cy, heading, pw, ph)[0])
-        thr = m.body_threshold(border_level(patch), self.params.contrast_fraction)
+        # the water as a plane through the medians of the four edges (a shadow's or a
+        # glare's gradient across the patch; medians: a body grown into the patch's end covers
+        # less than half of that edge), so shadowed water does not count as body
+        t = 2
+        edges = (patch[:t], patch[-t:], patch[:, :t], patch[:, -t:])
+        top, bottom, left, right = (float(np.median(e)) for e in edges)
+        level = 0.25 * (top + bottom + left + right)
+        if max(top, bottom, left, right) - min(top, bottom, left, right) > _SIZE_EVEN_LIGHT * level:
+            return None  # a step (the dish rim), not a gradient: no plane fits it
+        ph_, pw_ = patch.shape
+        gu = np.float32((right - left) / max(pw_ - 1, 1))
+        gv = np.float32((bottom - top) / max(ph_ - 1, 1))
+        uu = np.arange(pw_, dtype=np.float32) - np.float32(0.5 * (pw_ - 1))
+        vv = np.arange(ph_, dtype=np.float32) - np.float32(0.5 * (ph_ - 1))
+        water = np.float32(level) + gu * uu[None, :] + gv * vv[:, None]
+        # a pixel is body beyond contrast_fraction of the body's contrast from its water
+        thr = water * np.float32(1.0 - m.polarity * self.params.contrast_fraction * m.contrast_rel)
         return seen_size(m.polarity * (thr - patch.astype(np.float32)) > 0.0)
 
     def _follow_size(self, image: np.ndarray, r: TrackResult) -> None:
@@ -238,6 +268,10 @@ class MSFTM(MeanShift):
         length, width = self._box_size()
         got = self._probe(image, r.center[0], r.center[1], heading, length, width)
         if got is None:
+            return
+        if self._size_ref_pending:
+            self._size.rebuilt(*got)
+            self._size_ref_pending = False
             return
         self._size.update(got)
         if self._size.rebuild_due():

@@ -291,6 +291,11 @@ class TargetModel:
     def _square(image: np.ndarray, cx: int, cy: int, half: int) -> tuple[np.ndarray, int, int]:
         return roi_gray(image, cx - half, cy - half, cx + half + 1, cy + half + 1)
 
+    @property
+    def contrast_rel(self) -> float:
+        """The body's contrast relative to the water level (init's gray scale)."""
+        return self._contrast_rel
+
     def body_threshold(self, level: float, fraction: float) -> float:
         """The gray level fraction of the body's contrast away from the water level (towards
         the body's side): a pixel beyond it is body. RT-safe."""

@@ -19,8 +19,11 @@ SEED = 11
 N_FRAMES_OF = {"colour": 100}
 PX_PER_MM = 10.0
 # the sub-pixel bound where the whole body is in view (px); the transparent body is a 2 px
-# line whose glare-lit side pulls init and the filled match by up to a pixel
-SUBPIXEL_PX = {"outline": 2.0}
+# line whose glare-lit side pulls init and the filled match by up to a pixel; a body whose
+# seen size changes is matched by a model up to 10 % off its size between two rebuilds (and
+# the size is measured every 5th frame), so a two-block template lines up with one block or
+# the other: a few px (issue 13's 1 mm holds)
+SUBPIXEL_PX = {"outline": 2.0, "tumbling": 2.0, "zoom": 4.0}
 
 
 @functools.cache
