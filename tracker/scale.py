@@ -1,13 +1,14 @@
 """Apparent size of the body: what the box follows when the robot tumbles, or focus and zoom
 change its magnification.
 
-Each confident frame the body's seen length and width are measured in a heading-normalized
-patch wider than the body (1.6 x its size plus a margin, so that it can grow into it): the
-body pixels (beyond contrast_fraction of the body's contrast from the local water) are
-counted per row and per column, and the length is the median count over the rows near the
-axis, the width the median over the columns of most of its length. Medians, not extents: debris
-beside the body or tweezers across part of it change a minority of rows and columns. The
-size is smoothed (SizeTracker); the tracker rebuilds its target model when the smoothed
+On confident frames the body's seen length and width are measured in a heading-normalized
+patch wider than the body (1.6 x its size plus a margin, so that it can grow into it): of
+the body pixels (beyond contrast_fraction of the body's contrast from the local water) the
+span of each row and column is taken, and the length is the median span over the rows near
+the axis, the width the median over the columns of most of its length. Spans, so that glare
+or a light band inside the body does not shorten it; medians, so that debris beside the body
+or tweezers across part of it change only a minority of rows and columns. The size is
+smoothed (SizeTracker); the tracker rebuilds its target model when the smoothed
 size departs from the model's by more than REBUILD_RATIO (tracker.msftm).
 """
 
@@ -39,25 +40,32 @@ def probe_shape(length_px: float, width_px: float) -> tuple[int, int]:
     )
 
 
+def _extents(mask: np.ndarray) -> np.ndarray:
+    """Per row: last - first + 1 of its True pixels (0 for a row without any)."""
+    w = mask.shape[1]
+    first = np.argmax(mask, axis=1)
+    last = w - 1 - np.argmax(mask[:, ::-1], axis=1)
+    return np.where(mask.any(axis=1), last - first + 1, 0)
+
+
 def seen_size(body: np.ndarray) -> tuple[float, float] | None:
     """(length, width) px of the body mask of a body-frame probe patch (axis along u, body
-    centred), or None when the rows or columns near the centre hold no body. RT-safe (a
-    few passes over the probe patch)."""
+    centred), or None when the rows or columns near the centre hold no body. Spans, not
+    counts: glare lighting the body's middle leaves its ends, a lighter band or joint leaves
+    its sides. RT-safe (a few passes over the probe patch)."""
     h, w = body.shape
     cu, cv = (w - 1) * 0.5, (h - 1) * 0.5
-    rows_n = body.sum(axis=1)
-    cols_n = body.sum(axis=0)
-    # the body's own extent first (non-empty rows / columns), then the bands about its centre
-    rows = np.flatnonzero(rows_n)
-    cols = np.flatnonzero(cols_n)
+    rows = np.flatnonzero(body.any(axis=1))
+    cols = np.flatnonzero(body.any(axis=0))
     if rows.size == 0 or cols.size == 0:
         return None
+    # the body's own extent first (non-empty rows / columns), then the bands about its centre
     half_w = max(1.0, _BAND_FRACTION * 0.5 * (rows[-1] - rows[0] + 1))
     half_l = max(1.0, _WIDTH_BAND_FRACTION * 0.5 * (cols[-1] - cols[0] + 1))
     r0, r1 = max(math.floor(cv - half_w), 0), min(math.ceil(cv + half_w) + 1, h)
     c0, c1 = max(math.floor(cu - half_l), 0), min(math.ceil(cu + half_l) + 1, w)
-    length = float(np.median(rows_n[r0:r1]))
-    width = float(np.median(cols_n[c0:c1]))
+    length = float(np.median(_extents(body[r0:r1])))
+    width = float(np.median(_extents(body[:, c0:c1].T)))
     if length < 1.0 or width < 1.0:
         return None
     return length, width

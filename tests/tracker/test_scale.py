@@ -21,6 +21,13 @@ def test_the_seen_size_is_the_body_mask_s_length_and_width():
     assert seen_size(np.zeros((60, 140), bool)) is None
 
 
+def test_glare_lighting_the_body_s_middle_does_not_shorten_it():
+    m = _body(80, 20)
+    m[25:36, 45:95] = False  # a lit patch inside the body: its ends and sides remain
+    m[:, 60:70] = False  # a light band right across it
+    assert seen_size(m) == (80.0, 20.0)
+
+
 def test_clutter_beside_or_across_part_of_the_body_does_not_change_its_size():
     m = _body(80, 20)
     m[5:12, 40:60] = True  # a speck beside the body
