@@ -105,12 +105,10 @@ class SimCameraParams:
         50.0, "gray", 0.0, 255.0, "magnetic block brightness (above water_gray: a bright body)"
     )
     joint_gray: float = param(110.0, "gray", 0.0, 255.0, "silicone joint brightness")
-    body_shape: str = param(
-        "blocks", "-", doc="blocks: two blocks and a joint (the paper's swimmer); helix: a"
-        " capsule with helical bands (body_gray to joint_gray) at helix_pitch_mm",
-        choices=("blocks", "helix"),
+    helix_pitch_mm: float = param(
+        0.0, "mm", 0.0, 50.0, "0: the two-block body; > 0: a helix, a capsule of the body's"
+        " length with helical bands (body_gray to joint_gray) of this pitch",
     )  # fmt: skip
-    helix_pitch_mm: float = param(1.0, "mm", 0.1, 50.0, "pitch of the helix's bands")
     # a transparent body (hydrogel): only its rim is seen, body_gray, the water shows through
     outline_px: float = param(
         0.0, "px", 0.0, 50.0, "0: a solid body; > 0: a transparent body seen as an outline this"

@@ -156,7 +156,7 @@ class SwimmerRenderer:
         # is the magnification (focus, zoom)
         along = size_scale * abs(math.cos(tilt_rad))
         hw = self._hw_px * size_scale
-        if self.p.body_shape == "helix":
+        if self.p.helix_pitch_mm > 0.0:
             # a capsule of the body's length: an axis segment with round ends of radius hw
             hb = (2.0 * self._hb_px + self._hj0_px - self._hw_px) * along
             half_len, hj = hb + hw, 0.0
@@ -243,7 +243,7 @@ class SwimmerRenderer:
             n = img.size
             cv2.add(img, sc.noise_pos_u8[k : k + n].reshape(h_img, w_img), dst=img)
             cv2.subtract(img, sc.noise_neg_u8[k : k + n].reshape(h_img, w_img), dst=img)
-        if p.body_shape == "helix":
+        if p.helix_pitch_mm > 0.0:
             seen = (2.0 * (mid.hb + mid.hw), 2.0 * mid.hw)
         else:
             seen = (2.0 * (mid.hj + 2.0 * mid.hb), 2.0 * mid.hw)
@@ -258,8 +258,8 @@ class SwimmerRenderer:
         us = np.arange(u0, u1, dtype=np.float32)[None, :]
         vs = np.arange(v0, v1, dtype=np.float32)[:, None]
         t_px = self.p.outline_px
-        helix = self.p.body_shape == "helix"
-        pitch = np.float32(_TWO_PI / (self.p.helix_pitch_mm * self._k))
+        helix = self.p.helix_pitch_mm > 0.0
+        pitch = np.float32(_TWO_PI / (max(self.p.helix_pitch_mm, 1e-3) * self._k))
         for q in poses:
             hb, hw = q.hb, q.hw
             if t_px > 0.0:

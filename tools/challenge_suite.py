@@ -491,7 +491,7 @@ SPECS: dict[str, ScenarioSpec] = {
             "tumbling",
             "helix (body 50, bands 120) tumbling at 0.5 Hz: seen from side-on to end-on (a"
             " disk, no heading) and back",
-            replace(_REF, body_shape="helix", joint_gray=120.0),
+            replace(_REF, helix_pitch_mm=1.0, joint_gray=120.0),
             tumble_hz=0.5,
         ),  # fmt: skip
         ScenarioSpec(
