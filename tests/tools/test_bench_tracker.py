@@ -12,7 +12,7 @@ import pytest
 from tools import bench_tracker as bt
 from tools import make_sequences
 from tools.baselines import Estimate, TrackerSpec, from_pixel_box, to_pixel_box, tracker_specs
-from tools.challenge_suite import SCENARIOS, SPECS, build, occlusion_window
+from tools.challenge_suite import ORIGINAL_SCENARIOS, SCENARIOS, SPECS, build, occlusion_window
 
 
 class StepClock:
@@ -66,17 +66,19 @@ def test_a_scenario_is_the_same_for_the_same_seed_and_differs_for_another():
 
 
 def test_full_length_trajectories_are_fast_and_turn_as_fast_as_the_heading_lag_allows():
+    # the seven first scenarios hold both pilots (cruise, fast turns); the appearance ones
+    # only change the look, so simulating their 1000 frames too would test nothing more
     speeds, turns = [], []
-    for name in SCENARIOS:
+    for name in ORIGINAL_SCENARIOS:
         tr = build(name, 1000, seed=1).trajectory
         assert len(tr.t_s) == 1000 and tr.t_s[-1] == pytest.approx(9.99)
         assert np.hypot(tr.x_mm, tr.y_mm).max() < 46.5  # the body stays inside the dish
         speeds.append(tr.speed_mm_s.max())
         turns.append(np.degrees(np.abs(np.diff(np.unwrap(tr.heading_rad)))).max() * 100.0)
     assert max(speeds) == pytest.approx(5.0, abs=0.6)
-    fast = turns[SCENARIOS.index("fast_turns")]
+    fast = turns[ORIGINAL_SCENARIOS.index("fast_turns")]
     assert fast > 400.0  # deg/s frame to frame; the lag (0.3 s) limits a 170 deg step to ~570
-    assert fast > max(t for n, t in zip(SCENARIOS, turns, strict=True) if n == "clean")
+    assert fast > max(t for n, t in zip(ORIGINAL_SCENARIOS, turns, strict=True) if n == "clean")
 
 
 def test_the_troubles_are_in_the_frames():
