@@ -10,7 +10,9 @@ joint is seen shorter as it bends (sin^2 of the field's rotation angle: it bends
 the field is vertical), and the whole body is seen shifted sideways by the wobble
 (wobble_mm * field_scale * sin(angle)). Coverage is computed analytically per pixel (box
 filter along and across the body axis), so edges are anti-aliased and the centroid is exact
-to a small fraction of a pixel. Only a small ROI around the body is touched.
+to a small fraction of a pixel. Only a small ROI around the body is touched. With
+camera.outline_px > 0 the body is transparent (a hydrogel robot): only a rim that wide around
+its outline is drawn, in body_gray, and the water shows through inside.
 
 Frame = LUT(background, illumination gain) -> swimmer in the ROI (blur: coverage averaged over
 poses across the exposure, at least blur_samples of them and <= 1 px apart) -> extra features
@@ -43,12 +45,15 @@ class Rendered:
     centre_px: drawn body centre (wobble included) at mid-exposure, (u, v).
     bbox_px:   (u_min, v_min, u_max, v_max) of the body outline over the exposure.
     gain:      illumination gain of this frame.
+    size_px:   (length, width) of the body's outline as seen at mid-exposure (tilt and
+               size_scale included).
     """
 
     image: np.ndarray
     centre_px: tuple[float, float]
     bbox_px: tuple[float, float, float, float]
     gain: float
+    size_px: tuple[float, float] = (0.0, 0.0)
 
 
 class SceneFeature(Protocol):
@@ -76,6 +81,9 @@ class _Pose:
     hj: float  # joint half length (seen), px
     ex: float  # half extents of the outline, px
     ey: float
+    hb: float  # block half length (seen), px; helix: half the capsule's axis segment
+    hw: float  # half width, px
+    band: float  # helix band contrast (fades as the axis turns towards the camera)
 
 
 class SwimmerRenderer:
@@ -128,21 +136,39 @@ class SwimmerRenderer:
         return taus
 
     def _pose(
-        self, x_mm: float, y_mm: float, heading_rad: float, phase_rad: float, field_scale: float
+        self,
+        x_mm: float,
+        y_mm: float,
+        heading_rad: float,
+        phase_rad: float,
+        field_scale: float,
+        tilt_rad: float = 0.0,
+        size_scale: float = 1.0,
     ) -> _Pose:
         sw = self.sw
         sp = math.sin(phase_rad)
-        w = sw.wobble_mm * field_scale * sp
+        w = sw.wobble_mm * field_scale * sp * size_scale
         # the wobble is sideways: along the body's normal (-sin, cos)
         cu, cv = self.cal.to_px(x_mm - w * math.sin(heading_rad), y_mm + w * math.cos(heading_rad))
         hd = self.cal.heading_to_px(heading_rad)
         c, s = math.cos(hd), math.sin(hd)
+        # the axis tilted out of the image plane is seen shorter by cos(tilt); the size scale
+        # is the magnification (focus, zoom)
+        along = size_scale * abs(math.cos(tilt_rad))
+        hw = self._hw_px * size_scale
+        if self.p.helix_pitch_mm > 0.0:
+            # a capsule of the body's length: an axis segment with round ends of radius hw
+            hb = (2.0 * self._hb_px + self._hj0_px - self._hw_px) * along
+            half_len, hj = hb + hw, 0.0
+            ex, ey = abs(c) * hb + hw, abs(s) * hb + hw
+            return _Pose(cu, cv, c, s, hj, ex, ey, hb, hw, abs(math.cos(tilt_rad)))
         bend = min(1.0, abs(field_scale)) * sp * sp
-        hj = self._hj0_px * (1.0 - sw.bend_foreshortening * bend)
-        half_len = hj + 2.0 * self._hb_px
-        ex = abs(c) * half_len + abs(s) * self._hw_px
-        ey = abs(s) * half_len + abs(c) * self._hw_px
-        return _Pose(cu, cv, c, s, hj, ex, ey)
+        hj = self._hj0_px * (1.0 - sw.bend_foreshortening * bend) * along
+        hb = self._hb_px * along
+        half_len = hj + 2.0 * hb
+        ex = abs(c) * half_len + abs(s) * hw
+        ey = abs(s) * half_len + abs(c) * hw
+        return _Pose(cu, cv, c, s, hj, ex, ey, hb, hw, 0.0)
 
     def render(
         self,
@@ -158,6 +184,8 @@ class SwimmerRenderer:
         turn_rate_rad_s: float = 0.0,
         bend_rate_rad_s: float = 0.0,
         noise_offset: int | None = None,
+        tilt_rad: float = 0.0,
+        size_scale: float = 1.0,
     ) -> Rendered:
         """Render the swimmer with its true (un-wobbled) centre at (x_mm, y_mm). RT-safe.
 
@@ -165,7 +193,9 @@ class SwimmerRenderer:
         field_scale = B / reference_field_gauss scales wobble and bend. The rates move the
         body across the exposure (motion blur). noise_offset picks the noise slice (the
         camera draws it per capture so a frame does not depend on when it is read); None
-        draws one from the renderer's own Generator."""
+        draws one from the renderer's own Generator. tilt_rad tilts the body's axis out of
+        the image plane (pi/2: seen end-on, a helix is then a disk); size_scale magnifies the
+        body alone (focus, zoom on the robot; the water is not rescaled)."""
         p = self.p
         g = self.illumination_gain(t_s)
         lut = np.clip(self._levels * np.float32(g) + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
@@ -179,6 +209,8 @@ class SwimmerRenderer:
                 heading_rad + turn_rate_rad_s * tau,
                 bend_phase_rad + bend_rate_rad_s * tau,
                 field_scale,
+                tilt_rad,
+                size_scale,
             )
 
         e_s = self._exposure_s
@@ -188,7 +220,7 @@ class SwimmerRenderer:
             + abs(turn_rate_rad_s) * (self._hj0_px + 2.0 * self._hb_px)
         )
         poses = [pose_at(tau) for tau in self._taus(sweep_px)]
-        mid = self._pose(x_mm, y_mm, heading_rad, bend_phase_rad, field_scale)
+        mid = self._pose(x_mm, y_mm, heading_rad, bend_phase_rad, field_scale, tilt_rad, size_scale)
         ends = (pose_at(-0.5 * e_s), pose_at(0.5 * e_s)) if e_s > 0.0 else (mid,)
         outline = (*poses, *ends)
         bbox = (
@@ -211,7 +243,11 @@ class SwimmerRenderer:
             n = img.size
             cv2.add(img, sc.noise_pos_u8[k : k + n].reshape(h_img, w_img), dst=img)
             cv2.subtract(img, sc.noise_neg_u8[k : k + n].reshape(h_img, w_img), dst=img)
-        return Rendered(img, (mid.cu, mid.cv), bbox, g)
+        if p.helix_pitch_mm > 0.0:
+            seen = (2.0 * (mid.hb + mid.hw), 2.0 * mid.hw)
+        else:
+            seen = (2.0 * (mid.hj + 2.0 * mid.hb), 2.0 * mid.hw)
+        return Rendered(img, (mid.cu, mid.cv), bbox, g, seen)
 
     def _draw_body(
         self, img: np.ndarray, poses: list[_Pose], u0: int, v0: int, u1: int, v1: int, g: float
@@ -221,8 +257,28 @@ class SwimmerRenderer:
         cov_j = np.zeros_like(cov_b)
         us = np.arange(u0, u1, dtype=np.float32)[None, :]
         vs = np.arange(v0, v1, dtype=np.float32)[:, None]
-        hb, hw = self._hb_px, self._hw_px
+        t_px = self.p.outline_px
+        helix = self.p.helix_pitch_mm > 0.0
+        pitch = np.float32(_TWO_PI / (max(self.p.helix_pitch_mm, 1e-3) * self._k))
         for q in poses:
+            hb, hw = q.hb, q.hw
+            if t_px > 0.0:
+                half_len = hb + hw if helix else q.hj + 2.0 * hb
+                cov_b += _outline_coverage(us, vs, q, half_len, hw, t_px)
+                continue
+            if helix:
+                du = us - np.float32(q.cu)
+                dv = vs - np.float32(q.cv)
+                a = du * np.float32(q.c) + dv * np.float32(q.s)
+                b = dv * np.float32(q.c) - du * np.float32(q.s)
+                # capsule: distance to the axis segment, anti-aliased over a pixel
+                d = np.hypot(np.maximum(np.abs(a) - np.float32(hb), 0.0), b)
+                cov = np.clip(np.float32(hw + 0.5) - d, 0.0, 1.0)
+                # helical bands along the axis: joint_gray at their crests, body_gray between
+                band = np.float32(0.5 * q.band) * (np.float32(1.0) + np.cos(a * pitch))
+                cov_j += cov * band
+                cov_b += cov * (np.float32(1.0) - band)
+                continue
             du = us - np.float32(q.cu)
             dv = vs - np.float32(q.cv)
             # body frame: a along the axis, b across it
@@ -248,3 +304,75 @@ class SwimmerRenderer:
         val = region.astype(np.float32) * (np.float32(1.0) - cov_b - cov_j) + body
         np.clip(val + np.float32(0.5), 0.0, 255.0, out=val)
         region[...] = val.astype(np.uint8)
+
+
+def _outline_coverage(
+    us: np.ndarray, vs: np.ndarray, q: _Pose, half_len: float, half_w: float, t_px: float
+) -> np.ndarray:
+    """Coverage of the rim (t_px wide) of a half_len x half_w rectangle at pose q: the outer
+    rectangle's box-filter coverage less the inner one's (transparent inside)."""
+    du = us - np.float32(q.cu)
+    dv = vs - np.float32(q.cv)
+    a = np.abs(du * np.float32(q.c) + dv * np.float32(q.s))
+    b = np.abs(dv * np.float32(q.c) - du * np.float32(q.s))
+
+    def cov(hl: float, hw: float) -> np.ndarray:
+        if hl <= 0.0 or hw <= 0.0:
+            return np.zeros_like(a)
+        ca = np.clip(np.float32(hl + 0.5) - a, 0.0, 1.0)
+        return ca * np.clip(np.float32(hw + 0.5) - b, 0.0, 1.0)
+
+    return cov(half_len, half_w) - cov(half_len - t_px, half_w - t_px)
+
+
+class ColourSwimmerRenderer:
+    """BGR frames of the same scene: one SwimmerRenderer per channel (B, G, R), each with its
+    camera's levels for that channel (water, body, joint, rim, outside; texture and vignetting
+    alike), the same water texture (one seed for the three scenes) and its own noise slice.
+    Construction is not RT-safe (three scenes, ~0.3 s)."""
+
+    def __init__(
+        self,
+        cameras_bgr: Sequence[SimCameraParams],
+        swimmer: SwimmerParams,
+        camera_cal: CameraCalibration,
+        dish_radius_mm: float,
+        rng: np.random.Generator,
+        features: Sequence[SceneFeature] = (),
+    ) -> None:
+        if len(cameras_bgr) != 3:
+            raise ValueError(f"expected 3 channel cameras (B, G, R), got {len(cameras_bgr)}")
+        seed = int(rng.integers(2**63))
+        self.channels = tuple(
+            SwimmerRenderer(c, swimmer, camera_cal, dish_radius_mm, np.random.default_rng(seed),
+                            features)
+            for c in cameras_bgr
+        )  # fmt: skip
+        self.p = cameras_bgr[1]
+        self.scene = self.channels[1].scene
+        self._rng = rng
+
+    def illumination_gain(self, t_s: float) -> float:
+        """The light's gain (the green channel's camera). RT-safe."""
+        return self.channels[1].illumination_gain(t_s)
+
+    def render(
+        self,
+        x_mm: float,
+        y_mm: float,
+        heading_rad: float,
+        bend_phase_rad: float,
+        t_s: float,
+        **kw: float,
+    ) -> Rendered:
+        """SwimmerRenderer.render for each channel, merged to H x W x 3 BGR; the noise slices
+        are drawn per channel (kw noise_offset is ignored). RT-safe but 3x the Mono8 cost."""
+        kw.pop("noise_offset", None)
+        outs = [
+            ch.render(x_mm, y_mm, heading_rad, bend_phase_rad, t_s,
+                      noise_offset=ch.draw_noise_offset(self._rng), **kw)
+            for ch in self.channels
+        ]  # fmt: skip
+        first = outs[0]
+        return Rendered(cv2.merge([o.image for o in outs]), first.centre_px, first.bbox_px,
+                        first.gain, first.size_px)  # fmt: skip

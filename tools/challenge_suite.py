@@ -41,9 +41,10 @@ from sim_hal.features import (
     MovingOccluder,
     MovingShadow,
     Occluder,
+    Twin,
 )
 from sim_hal.params import DisturbanceParams, SimCameraParams, SwimmerParams
-from sim_hal.render import SceneFeature, SwimmerRenderer
+from sim_hal.render import ColourSwimmerRenderer, SceneFeature, SwimmerRenderer
 from sim_hal.swimmer import SwimmerModel, eq7_speed_mm_s
 
 FPS = 100.0
@@ -51,6 +52,9 @@ DISH_RADIUS_MM = 50.0
 PHYSICS_DT_S = 1e-3
 WAYPOINT_RADIUS_MM = 44.0
 _DEG = math.pi / 180.0
+# the seen outline has an axis from this length / width, none up to the second
+AXIS_RATIO = 2.0
+NO_AXIS_RATIO = 1.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +65,9 @@ class GroundTruth:
     heading_rad: swim direction, from +u towards +v, [-pi, pi).
     bbox: (x, y, w, h) px, axis-aligned box of the body outline over the exposure.
     occluded: part of the body is hidden this frame (occlusion scenario).
+    has_axis: the outline as seen has an axis (length >= AXIS_RATIO widths): a heading is
+              expected; False: it has none (seen end-on, <= NO_AXIS_RATIO widths): "no
+              heading" is expected; None in between (either answer is right).
     """
 
     index: int
@@ -69,6 +76,7 @@ class GroundTruth:
     heading_rad: float
     bbox: tuple[float, float, float, float]
     occluded: bool = False
+    has_axis: bool | None = True
 
 
 @dataclass(frozen=True)
@@ -228,7 +236,9 @@ def _shadows(traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration)
     return out
 
 
-def _glare(traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration) -> list:
+def _glare(
+    traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration, add_gray: float = 60.0
+) -> list:
     """Specular patches (sigma 2.5 mm, +60 gray) crossing the swimmer every 1.5 s from
     t = 0.4 s at 10-20 mm/s, missing its centre by up to 2 mm."""
     out: list[SceneFeature] = []
@@ -241,13 +251,16 @@ def _glare(traj: Trajectory, rng: np.random.Generator, cal: CameraCalibration) -
         vel = (v * math.cos(a), v * math.sin(a))
         off = float(rng.uniform(-2.0, 2.0))
         c0 = (x - vel[0] * tc - off * math.sin(a), y - vel[1] * tc + off * math.cos(a))
-        out.append(Glare(c0, vel, cal, sigma_mm=2.5, add_gray=60.0))
+        out.append(Glare(c0, vel, cal, sigma_mm=2.5, add_gray=add_gray))
         tc += 1.5
     return out
 
 
 # debris never touches the body (it would be pushed, not swum through): at least this gap
 _DEBRIS_GAP_MM = 0.3
+# a twin passes with at least this gap to the body, its centre this far beside the body's
+_TWIN_GAP_MM = 0.5
+_TWIN_OFFSET_MM = (5.0, 7.0)
 
 
 def _clearance_mm(
@@ -319,6 +332,35 @@ def _debris(
     return out
 
 
+def _twins(
+    traj: Trajectory, sw: SwimmerParams, rng: np.random.Generator, cal: CameraCalibration
+) -> list[SceneFeature]:
+    """A second swimmer of the same look swimming straight past every 1.5 s from t = 0.5 s,
+    at 6-10 mm/s, its centre 5-7 mm beside the body's when it passes (an edge gap of about
+    1-3 mm at the closest), never touching it."""
+    out: list[SceneFeature] = []
+    t_end = float(traj.t_s[-1])
+    tc = 0.5
+    half = 0.5 * sw.body_length_mm
+    along = np.linspace(-half, half, 15)
+    while tc < t_end + 1.0:
+        x, y, _ = traj.pose_at(min(tc, t_end))
+        for _ in range(30):
+            a = 2.0 * math.pi * rng.random()
+            v = float(rng.uniform(6.0, 10.0))
+            vel = (v * math.cos(a), v * math.sin(a))
+            side = 1.0 if rng.random() < 0.5 else -1.0
+            off = side * float(rng.uniform(*_TWIN_OFFSET_MM))
+            c0 = (x - vel[0] * tc - off * math.sin(a), y - vel[1] * tc + off * math.cos(a))
+            axis = np.column_stack((c0[0] + math.cos(a) * along, c0[1] + math.sin(a) * along))
+            if _clearance_mm(traj, sw, axis, vel) - 0.5 * sw.width_mm >= _TWIN_GAP_MM:
+                out.append(Twin(c0, vel, cal, sw.block_length_mm, sw.joint_length_mm,
+                                sw.width_mm))  # fmt: skip
+                break
+        tc += 1.5
+    return out
+
+
 # front 30 % of the body: along the axis from 0.2 L to 0.5 L ahead of the centre, across it
 # and out to one side like the tip of a pair of tweezers
 _OCCLUSION_FRACTION = 0.3
@@ -355,9 +397,26 @@ class ScenarioSpec:
     fast_turns: bool = False
     trouble: str = ""
     defocus_px: float = 0.0
+    # tumbling: the axis tilts out of the image plane, end-on at 1/(2 tumble_hz) s, flat again
+    # at 1/tumble_hz s; zoom: the body's magnification 1 + zoom sin^2(pi t / zoom_period_s)
+    tumble_hz: float = 0.0
+    zoom: float = 0.0
+    zoom_period_s: float = 3.0
+    # BGR frames: the camera of each channel (B, G, R); camera is then the green one
+    bgr: tuple[SimCameraParams, SimCameraParams, SimCameraParams] | None = None
 
 
 _REF = SimCameraParams(illumination_amplitude=0.0)
+# a coloured field: green water, a red-brown robot of the water's luminance (isoluminant:
+# 0.114 B + 0.587 G + 0.299 R is 120 for both), so the gray view hardly sees it
+_COLOUR = (
+    replace(_REF, water_gray=70.0, body_gray=60.0, joint_gray=65.0, rim_gray=30.0,
+            outside_gray=60.0),
+    replace(_REF, water_gray=160.0, body_gray=95.0, joint_gray=120.0, rim_gray=40.0,
+            outside_gray=110.0),
+    replace(_REF, water_gray=60.0, body_gray=190.0, joint_gray=140.0, rim_gray=35.0,
+            outside_gray=120.0),
+)  # fmt: skip
 SPECS: dict[str, ScenarioSpec] = {
     s.name: s
     for s in (
@@ -421,9 +480,52 @@ SPECS: dict[str, ScenarioSpec] = {
             "body 120 and joint 140 on water 170: 42 % of the reference contrast",
             replace(_REF, body_gray=120.0, joint_gray=140.0),
         ),  # fmt: skip
+        ScenarioSpec(
+            "outline",
+            "transparent body seen as a 2 px outline (gray 90), the water showing through,"
+            " glare +60 crossing it every 1.5 s",
+            replace(_REF, outline_px=2.0, body_gray=90.0),
+            trouble="glare",
+        ),  # fmt: skip
+        ScenarioSpec(
+            "tumbling",
+            "helix (body 50, bands 120) tumbling at 0.5 Hz: seen from side-on to end-on (a"
+            " disk, no heading) and back",
+            replace(_REF, helix_pitch_mm=1.0, joint_gray=120.0),
+            tumble_hz=0.5,
+        ),  # fmt: skip
+        ScenarioSpec(
+            "zoom",
+            "the body's magnification 1 -> 1.6 -> 1 over 3 s (focus/zoom on the robot)",
+            _REF,
+            zoom=0.6,
+        ),  # fmt: skip
+        ScenarioSpec(
+            "glare120",
+            "specular patches +120 gray (the body as bright as the water at their centre),"
+            " sigma 2.5 mm, crossing the body every 1.5 s",
+            _REF,
+            trouble="glare120",
+        ),  # fmt: skip
+        ScenarioSpec(
+            "twin",
+            "a second swimmer of the same look passing 1-3 mm beside the body every 1.5 s",
+            _REF,
+            trouble="twin",
+        ),  # fmt: skip
+        ScenarioSpec(
+            "colour",
+            "BGR frames: red-brown robot on green water of the same luminance (gray contrast"
+            " ~0; red +130, green -65)",
+            _COLOUR[1],
+            bgr=_COLOUR,
+        ),  # fmt: skip
     )
 }
-SCENARIOS: tuple[str, ...] = tuple(SPECS)
+# not met yet (issue 13: MSFTM well below 99 % within 1 mm), so not in the suite that make
+# test and the benchmark run by default; `--scenarios glare120` scores it
+UNMET_SCENARIOS: tuple[str, ...] = ("glare120",)
+SCENARIOS: tuple[str, ...] = tuple(n for n in SPECS if n not in UNMET_SCENARIOS)
 # the seven scenarios of the first suite (dark reference swimmer; kept no worse)
 ORIGINAL_SCENARIOS: tuple[str, ...] = SCENARIOS[:7]
 
@@ -459,21 +561,41 @@ class ScenarioRun:
             feats += _debris(self.trajectory, self.swimmer, r_feat, self.cal)
         elif spec.trouble == "glare":
             feats += _glare(self.trajectory, r_feat, self.cal)
+        elif spec.trouble == "glare120":
+            feats += _glare(self.trajectory, r_feat, self.cal, 120.0)
+        elif spec.trouble == "twin":
+            feats += _twins(self.trajectory, self.swimmer, r_feat, self.cal)
         elif spec.trouble == "text":
             feats.append(BurnedInText(self.cal))
         elif spec.trouble == "tweezers":
             feats += _tweezers(self.trajectory, self.swimmer, self.cal, n_frames)
         if spec.defocus_px > 0.0:
             feats.append(ExtraBlur(spec.defocus_px))
-        self.renderer = SwimmerRenderer(
-            spec.camera, self.swimmer, self.cal, DISH_RADIUS_MM, r_scene, feats
-        )
+        self.renderer: SwimmerRenderer | ColourSwimmerRenderer
+        if spec.bgr is not None:
+            self.renderer = ColourSwimmerRenderer(
+                spec.bgr, self.swimmer, self.cal, DISH_RADIUS_MM, r_scene, feats
+            )
+        else:
+            self.renderer = SwimmerRenderer(
+                spec.camera, self.swimmer, self.cal, DISH_RADIUS_MM, r_scene, feats
+            )
         self._occluded = (
             occlusion_window(n_frames) if spec.trouble == "tweezers" else (math.inf, math.inf)
         )
 
+    def tilt_rad(self, t_s: float) -> float:
+        """The axis' tilt out of the image plane at t_s (tumbling scenario; else 0)."""
+        return 0.5 * math.pi * math.sin(math.pi * self.spec.tumble_hz * t_s) ** 2
+
+    def size_scale(self, t_s: float) -> float:
+        """The body's magnification at t_s (zoom scenario; else 1)."""
+        sp = self.spec
+        return 1.0 + sp.zoom * math.sin(math.pi * t_s / sp.zoom_period_s) ** 2
+
     def frames(self) -> Iterator[tuple[np.ndarray, GroundTruth]]:
-        """Render the frames in order: (Mono8 image, ground truth). Not RT-safe."""
+        """Render the frames in order: (Mono8 image, or BGR for a colour scenario; ground
+        truth). Not RT-safe."""
         tr, sw = self.trajectory, self.swimmer
         for k in range(self.n_frames):
             t = float(tr.t_s[k])
@@ -488,8 +610,12 @@ class ScenarioRun:
                 vy_mm_s=float(tr.vy_mm_s[k]),
                 turn_rate_rad_s=float(tr.turn_rate_rad_s[k]),
                 bend_rate_rad_s=2.0 * math.pi * float(tr.f_hz[k]),
+                tilt_rad=self.tilt_rad(t),
+                size_scale=self.size_scale(t),
             )
             u0, v0, u1, v1 = out.bbox_px
+            ratio = out.size_px[0] / max(out.size_px[1], 1e-9)
+            axis = True if ratio >= AXIS_RATIO else (False if ratio <= NO_AXIS_RATIO else None)
             yield (
                 out.image,
                 GroundTruth(
@@ -499,6 +625,7 @@ class ScenarioRun:
                     wrap_angle(self.cal.heading_to_px(float(tr.heading_rad[k]))),
                     (u0, v0, u1 - u0, v1 - v0),
                     self._occluded[0] <= t < self._occluded[1],
+                    axis,
                 ),
             )
 

@@ -14,14 +14,17 @@ updated only when N is high, and always keeps a share of T_0 (drift guard).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
+import cv2
 import numpy as np
 
-from tracker.geometry import apply, border_level, rotated_patch
+from tracker.geometry import apply, border_level, rotated_bbox, rotated_patch
 from tracker.mean_shift import MeanShift, mean_shift
 from tracker.redetect import headings_to_try
 from tracker.result import TrackResult
-from tracker.target import BodyPose
+from tracker.scale import SizeTracker, probe_shape, seen_size
+from tracker.target import DARK, BodyPose, TrackerInitError, measure_body
 from tracker.template import TemplateModel, match
 
 # growth of the body footprint that limits the heading moments, px
@@ -35,6 +38,16 @@ _WATER_FRACTION = 0.15
 _BODY_FRACTION = 0.55
 # headings tried at a re-detected place (across the half turn: 15 deg apart)
 _REDETECT_HEADINGS = 12
+# a body whose clearly-body pixels cover less than this fraction of its measured rectangle is
+# hollow (a transparent robot seen as an outline): it is matched filled (MSFTM._look)
+_HOLLOW_FILL = 0.5
+# the seen size is measured only on frames where T_k matched at least this well
+_SIZE_NCC = 0.7
+# the seen size is measured on every this-many-th committed frame (0.05 s at 100 fps)
+_SIZE_EVERY = 5
+# ... and only where the probe's four edges see the water within this fraction of its level
+# (a wider spread is a step, the dish rim, not a gradient)
+_SIZE_EVEN_LIGHT = 0.1
 
 
 class MSFTM(MeanShift):
@@ -45,7 +58,10 @@ class MSFTM(MeanShift):
         self._ms_offset = (0.0, 0.0)
         m = self.model
         assert m is not None
-        t0 = m.first_template(image)
+        self._fill_kernel = self._hollow_kernel(m.first_template(image))
+        b = m.body
+        raw, _ = rotated_patch(image, b.cx, b.cy, b.heading_rad, m.template_w, m.template_h)
+        t0 = self._look(raw).astype(np.float32)
         self.template = TemplateModel(t0, self.params.template_blend, self.params.template_anchor)
         # where the body may be inside the matched patch: its measured rectangle, grown to
         # allow the residual rotation and bending between T_0 and this frame (geometric, so a
@@ -56,6 +72,12 @@ class MSFTM(MeanShift):
         u = np.abs(np.arange(tw, dtype=np.float32) - 0.5 * (tw - 1))
         v = np.abs(np.arange(th, dtype=np.float32) - 0.5 * (th - 1))
         self._footprint = ((v[:, None] <= half_w) & (u[None, :] <= half_l)).astype(np.float32)
+        # the seen size as the probe measures it here is the reference of the box's scale
+        ref = self._probe(image, b.cx, b.cy, b.heading_rad, b.length_px, b.width_px)
+        self._size = SizeTracker(*(ref or (b.length_px, b.width_px)))
+        self._size_count = 0
+        # no probe here (uneven light): the first one that succeeds becomes the reference
+        self._size_ref_pending = ref is None
 
     def _flip_direction(self) -> None:
         super()._flip_direction()
@@ -82,8 +104,27 @@ class MSFTM(MeanShift):
         p = self.params
         return r.bhattacharyya < p.lost_bhattacharyya and not r.ncc >= p.lost_ncc
 
+    def _box_size(self) -> tuple[float, float]:
+        """The model's size times the seen size's change since the model was built."""
+        m = self.model
+        assert m is not None
+        s = self._size
+        lm, wm = s.model
+        return m.body.length_px * s.length_px / lm, m.body.width_px * s.width_px / wm
+
     def _commit(self, image: np.ndarray, r: TrackResult) -> None:
         super()._commit(image, r)
+        # (not for a hollow body yet: the probe's filled outline is not a reliable size under
+        # glare, and its rebuilds lost the outline scenario's body)
+        # only where T_k matched well (a body half washed out by glare is not a smaller body),
+        # and every _SIZE_EVERY-th frame (the size changes slowly against the frame rate)
+        self._size_count += 1
+        if (
+            self._fill_kernel is None and r.template_accepted and r.ncc >= _SIZE_NCC
+            and self._size_count >= _SIZE_EVERY
+        ):  # fmt: skip
+            self._size_count = 0
+            self._follow_size(image, r)
         # T_k follows the body only on a confident match at a measured heading
         if r.template_accepted and r.ncc >= self.params.template_update_threshold:
             a = _OFFSET_BLEND
@@ -93,7 +134,7 @@ class MSFTM(MeanShift):
             if r.heading is not None:
                 th, tw = self.template.shape
                 patch, _ = rotated_patch(image, r.center[0], r.center[1], r.heading, tw, th)
-                self.template.update(patch)
+                self.template.update(self._look(patch))
 
     def _track(self, image: np.ndarray, start: tuple[float, float], pred: float) -> TrackResult:
         """One MSFTM step from start with predicted heading pred. RT-safe."""
@@ -150,6 +191,115 @@ class MSFTM(MeanShift):
         m = self.model
         assert m is not None
         # S(k), rotated into the body frame of the predicted heading
-        window, tf = rotated_patch(image, x, y, pred, m.window_w, m.window_h)
+        raw, tf = rotated_patch(image, x, y, pred, m.window_w, m.window_h)
+        window = self._look(raw)
         du, dv, n = match(window.astype(np.float32), self.template.current)
         return n, (m.window_w - 1) * 0.5 + du, (m.window_h - 1) * 0.5 + dv, window, tf
+
+    def _hollow_kernel(self, t0: np.ndarray) -> np.ndarray | None:
+        """The fill kernel of a hollow body (wider than its inside), None for a solid one:
+        the share of T_0's body rectangle that is clearly body (half its contrast) says which.
+        Not RT-safe (init)."""
+        m = self.model
+        assert m is not None
+        b = m.body
+        clear = m.polarity * (m.body_threshold(border_level(t0), 0.5) - t0) > 0.0
+        if np.count_nonzero(clear) >= _HOLLOW_FILL * b.length_px * b.width_px:
+            return None
+        # a line across the body (the patches are in the body frame, axis along u): it fits
+        # in the water above and below the body (open to the patch's replicated edge), not
+        # between the outline's two long sides
+        k = 2 * math.ceil(0.5 * b.width_px) + 1
+        return cv2.getStructuringElement(cv2.MORPH_RECT, (1, k))
+
+    def _look(self, patch: np.ndarray) -> np.ndarray:
+        """What template and moments see of a patch: the patch itself for a solid body; for a
+        hollow one (an outline) the patch filled by a gray opening (closing for a bright body)
+        wider than the inside, so that the water showing through the body, its texture and
+        glare, is replaced by the outline's own level and the body matches as a solid shape
+        (a thin outline's NCC peak is as narrow as the line and falls off with a degree of
+        rotation). RT-safe (one morphology pass over the window)."""
+        k = self._fill_kernel
+        if k is None:
+            return patch
+        m = self.model
+        assert m is not None
+        op = cv2.MORPH_OPEN if m.polarity == DARK else cv2.MORPH_CLOSE
+        # the water above and below is extended first (each pass of the opening would
+        # replicate its own, already spread, edge row)
+        e = k.shape[0]
+        big = cv2.copyMakeBorder(patch, e, e, 0, 0, cv2.BORDER_REPLICATE)
+        return cv2.morphologyEx(big, op, k, borderType=cv2.BORDER_REPLICATE)[e:-e]
+
+    # ------------------------------------------------------------------ scale
+    def _probe(
+        self, image: np.ndarray, cx: float, cy: float, heading: float, length: float, width: float
+    ) -> tuple[float, float] | None:
+        """Seen (length, width) px of the body at (cx, cy) along heading (tracker.scale), in
+        a probe patch about 1.6 x the size given. RT-safe (one small patch)."""
+        m = self.model
+        assert m is not None
+        pw, ph = probe_shape(length, width)
+        patch = self._look(rotated_patch(image, cx, cy, heading, pw, ph)[0])
+        # the water as a plane through the medians of the four edges (a shadow's or a
+        # glare's gradient across the patch; medians: a body grown into the patch's end covers
+        # less than half of that edge), so shadowed water does not count as body
+        t = 2
+        edges = (patch[:t], patch[-t:], patch[:, :t], patch[:, -t:])
+        top, bottom, left, right = (float(np.median(e)) for e in edges)
+        level = 0.25 * (top + bottom + left + right)
+        if max(top, bottom, left, right) - min(top, bottom, left, right) > _SIZE_EVEN_LIGHT * level:
+            return None  # a step (the dish rim), not a gradient: no plane fits it
+        ph_, pw_ = patch.shape
+        gu = np.float32((right - left) / max(pw_ - 1, 1))
+        gv = np.float32((bottom - top) / max(ph_ - 1, 1))
+        uu = np.arange(pw_, dtype=np.float32) - np.float32(0.5 * (pw_ - 1))
+        vv = np.arange(ph_, dtype=np.float32) - np.float32(0.5 * (ph_ - 1))
+        water = np.float32(level) + gu * uu[None, :] + gv * vv[:, None]
+        # a pixel is body beyond contrast_fraction of the body's contrast from its water
+        thr = water * np.float32(1.0 - m.polarity * self.params.contrast_fraction * m.contrast_rel)
+        return seen_size(m.polarity * (thr - patch.astype(np.float32)) > 0.0)
+
+    def _follow_size(self, image: np.ndarray, r: TrackResult) -> None:
+        """Measure the seen size on a good frame; rebuild the model when it has changed by
+        more than tracker.scale.REBUILD_RATIO (a tumbling or zoomed robot). RT-safe except
+        for the rebuild (an init's measurement, a few per size change)."""
+        heading = r.heading if r.heading is not None else self._heading
+        length, width = self._box_size()
+        got = self._probe(image, r.center[0], r.center[1], heading, length, width)
+        if got is None:
+            return
+        if self._size_ref_pending:
+            self._size.rebuilt(*got)
+            self._size_ref_pending = False
+            return
+        self._size.update(got)
+        if self._size.rebuild_due():
+            self._rebuild(image, r)
+
+    def _rebuild(self, image: np.ndarray, r: TrackResult) -> None:
+        """A new target model (histograms, template, kernel) measured on this frame at the
+        tracked pose, the track's motion state kept. Not RT-safe."""
+        m = self.model
+        assert m is not None
+        p = self.params
+        length, width = self._box_size()
+        heading = r.heading if r.heading is not None else self._heading
+        box = rotated_bbox(r.center[0], r.center[1], heading, 1.3 * length + 8.0,
+                           1.3 * width + 8.0)  # fmt: skip
+        kind = "dark" if m.polarity == DARK else "bright"
+        try:
+            body = measure_body(image, box, p.contrast_fraction, heading, kind,
+                                p.min_contrast_gray)  # fmt: skip
+        except TrackerInitError:
+            # keep the model; try again once the size has moved on by another step
+            self._size.rebuilt(self._size.length_px, self._size.width_px)
+            return
+        if r.heading is None:
+            # no axis seen now (end-on): the body frame keeps the track's heading
+            body = replace(body, heading_rad=self._heading)
+        keep = (self._center, self._heading, self._turn, self._along, self._velocity,
+                self._low, self._frame_level0)  # fmt: skip
+        self._start(image, body)
+        (self._center, self._heading, self._turn, self._along, self._velocity, self._low,
+         self._frame_level0) = keep  # fmt: skip

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from tools import bench_tracker as bt
-from tools.baselines import from_pixel_box, to_pixel_box, tracker_specs
-from tools.challenge_suite import SCENARIOS, SPECS, build, occlusion_window
+from tools import make_sequences
+from tools.baselines import Estimate, TrackerSpec, from_pixel_box, to_pixel_box, tracker_specs
+from tools.challenge_suite import ORIGINAL_SCENARIOS, SCENARIOS, SPECS, build, occlusion_window
 
 
 class StepClock:
@@ -35,19 +36,24 @@ def test_every_scenario_renders_full_size_frames_with_consistent_truth():
         run = build(name, 3, seed=2)
         frames = list(run.frames())
         assert len(frames) == 3
+        spec = SPECS[name]
+        cams = spec.bgr if spec.bgr is not None else (spec.camera,)
         for image, gt in frames:
-            assert image.shape == (1024, 1280) and image.dtype == np.uint8
+            shape = (1024, 1280) if len(cams) == 1 else (1024, 1280, 3)
+            assert image.shape == shape and image.dtype == np.uint8
             x, y, w, h = gt.bbox
             assert x < gt.center_px[0] < x + w and y < gt.center_px[1] < y + h
-            # the body (gray 50 at gain 1, or the scenario's look) is drawn where the truth says
+            # the body (gray 50 at gain 1, or the scenario's look, in each colour channel) is
+            # drawn where the truth says
             u, v = round(gt.center_px[0]), round(gt.center_px[1])
-            patch = image[v - 40 : v + 41, u - 40 : u + 41].astype(float)
-            cam = SPECS[name].camera
-            reach = 0.6 * (cam.body_gray - cam.water_gray)
-            if reach < 0:
-                assert patch.min() < cam.water_gray + reach
-            else:
-                assert patch.max() > cam.water_gray + reach
+            for c, cam in enumerate(cams):
+                plane = image if image.ndim == 2 else image[:, :, c]
+                patch = plane[v - 40 : v + 41, u - 40 : u + 41].astype(float)
+                reach = 0.6 * (cam.body_gray - cam.water_gray)
+                if reach < 0:
+                    assert patch.min() < cam.water_gray + reach
+                else:
+                    assert patch.max() > cam.water_gray + reach
             assert -math.pi <= gt.heading_rad < math.pi
 
 
@@ -60,17 +66,19 @@ def test_a_scenario_is_the_same_for_the_same_seed_and_differs_for_another():
 
 
 def test_full_length_trajectories_are_fast_and_turn_as_fast_as_the_heading_lag_allows():
+    # the seven first scenarios hold both pilots (cruise, fast turns); the appearance ones
+    # only change the look, so simulating their 1000 frames too would test nothing more
     speeds, turns = [], []
-    for name in SCENARIOS:
+    for name in ORIGINAL_SCENARIOS:
         tr = build(name, 1000, seed=1).trajectory
         assert len(tr.t_s) == 1000 and tr.t_s[-1] == pytest.approx(9.99)
         assert np.hypot(tr.x_mm, tr.y_mm).max() < 46.5  # the body stays inside the dish
         speeds.append(tr.speed_mm_s.max())
         turns.append(np.degrees(np.abs(np.diff(np.unwrap(tr.heading_rad)))).max() * 100.0)
     assert max(speeds) == pytest.approx(5.0, abs=0.6)
-    fast = turns[SCENARIOS.index("fast_turns")]
+    fast = turns[ORIGINAL_SCENARIOS.index("fast_turns")]
     assert fast > 400.0  # deg/s frame to frame; the lag (0.3 s) limits a 170 deg step to ~570
-    assert fast > max(t for n, t in zip(SCENARIOS, turns, strict=True) if n == "clean")
+    assert fast > max(t for n, t in zip(ORIGINAL_SCENARIOS, turns, strict=True) if n == "clean")
 
 
 def test_the_troubles_are_in_the_frames():
@@ -201,7 +209,7 @@ def test_bench_cli_scores_a_recorded_video_with_otb_ground_truth(tmp_path, capsy
     assert ok and np.array_equal(back[:, :, 0], first)
     out = tmp_path / "out"
     argv = ["--video", str(video), "--gt", str(gt_file), "--trackers", "msftm,camshift",
-            "--out", str(out)]  # fmt: skip
+            "--out", str(out), "--no-plot"]  # fmt: skip
     assert bt.main(argv, clock=StepClock(), cpu_clock=StepClock()) == 0
     doc = json.loads((out / "bench.json").read_text())
     assert doc["source"] == "video"
@@ -231,7 +239,7 @@ def test_bench_cli_scores_otb_layout_sequences_with_precision_and_success(tmp_pa
         (root / name / "groundtruth_rect.txt").write_text("\n".join(lines))
     (root / "not_a_sequence").mkdir()
     out = tmp_path / "out"
-    argv = ["--sequences", str(root), "--trackers", "msftm", "--out", str(out)]
+    argv = ["--sequences", str(root), "--trackers", "msftm", "--out", str(out), "--no-plot"]
     assert bt.main(argv, clock=StepClock(), cpu_clock=StepClock()) == 0
     doc = json.loads((out / "bench.json").read_text())
     assert doc["source"] == "sequences" and set(doc["results"]) == {"dark_swimmer", "bright"}
@@ -247,3 +255,55 @@ def test_bench_cli_refuses_a_folder_without_otb_sequences(tmp_path):
         bt.main(["--sequences", str(tmp_path), "--out", str(tmp_path / "o")],
                 clock=StepClock(), cpu_clock=StepClock())  # fmt: skip
     assert e.value.code == 2
+
+
+def test_heading_is_scored_where_the_body_has_an_axis_and_no_heading_where_it_has_none():
+    class Fixed:
+        """A tracker that reports heading 0.1 rad while the truth has an axis, else none."""
+
+        def __init__(self, truths):
+            self.truths = iter(truths[1:])
+
+        def init(self, image, bbox, heading_rad=None):
+            return None
+
+        def update(self, image):
+            gt = next(self.truths)
+            return Estimate(gt.center, gt.bbox, 0.1 if gt.has_axis else None, 1.0, False)
+
+    img = np.zeros((8, 8), np.uint8)
+    truths = [bt.Truth((4.0, 4.0), (2.0, 2.0, 4.0, 4.0), 0.0, a)
+              for a in (True, True, None, False, False)]  # fmt: skip
+    spec = TrackerSpec("x", "X", lambda: Fixed(truths), heading=True)
+    t = bt.run_tracker(iter((img, g) for g in truths), spec, StepClock(), StepClock())
+    m = bt.metrics(t)
+    # scored: the frame with an axis (5.7 deg off) and the two without one (no heading: right)
+    assert t.head_deg == pytest.approx([5.7295780], abs=1e-6)
+    assert m["no_heading_no_axis"] == 1.0 and m["iou_mean"] == 1.0
+
+
+def test_rendered_otb_sequences_are_scored_end_to_end_beside_csrt_and_kcf(tmp_path, capsys):
+    root = tmp_path / "seq"
+    assert make_sequences.main([str(root), "--scenarios", "outline,tumbling", "--frames", "8"]) == 0
+    # the layout a lab's recordings take: cropped frames around the robot, OTB boxes
+    first = cv2.imread(str(root / "tumbling" / "img" / "0001.png"), cv2.IMREAD_UNCHANGED)
+    assert first.ndim == 2 and first.shape[0] < 400 and first.shape[1] < 400
+    boxes = (root / "outline" / "groundtruth_rect.txt").read_text().split()
+    assert len(boxes) == 8 and len(sorted((root / "outline" / "img").iterdir())) == 8
+    out = tmp_path / "out"
+    argv = ["--sequences", str(root), "--trackers", "msftm,kcf,csrt", "--out", str(out),
+            "--no-plot"]  # fmt: skip
+    assert bt.main(argv, clock=StepClock(), cpu_clock=StepClock()) == 0
+    doc = json.loads((out / "bench.json").read_text())
+    for name in ("outline", "tumbling"):
+        m = doc["results"][name]["msftm"]
+        assert m["frames"] == 7 and m["precision_20px"] == 1.0 and m["success"] == 1.0
+    specs = tracker_specs()
+    for key in ("kcf", "csrt"):
+        if specs[key].make is None:  # no contrib build here: skipped, and the note says so
+            assert key not in doc["trackers"] and any(key.upper() in n for n in doc["skipped"])
+            continue
+        # in the same run, on the same frames
+        assert all(doc["results"][n][key]["frames"] == 7 for n in ("outline", "tumbling"))
+        assert "speedup_median" in doc[f"msftm_vs_{key}"]
+    assert "precision (centre error <= 20 px)" in capsys.readouterr().out
