@@ -120,7 +120,8 @@ def test_without_pyarrow_format_parquet_is_bad_input_saying_what_to_install(
     code = main(["run", "--config", "configs/sim.toml", "--path", "O", "--out", str(out)]
                 + ["--format", "parquet"])  # fmt: skip
     err = capsys.readouterr().err.strip()
-    assert code == 2 and err == f"firmware_host: {INSTALL_HINT}"
+    bad_input = "exit 2: bad input (nothing started)"  # the final line in words
+    assert code == 2 and err == f"firmware_host: {bad_input}: {INSTALL_HINT}"
     assert not out.exists()
     args = _parser().parse_args(["run", "--config", "x", "--path", "O"])
     assert run_options.run_options(args).tables == ("csv",)  # the default needs no pyarrow
