@@ -8,17 +8,26 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")  # no screen on a lab server or CI
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from firmware_host.loop import LoopResult  # noqa: E402
-from firmware_host.summary import path_distances  # noqa: E402
-from firmware_host.ticklog import STAGES  # noqa: E402
+from firmware_host.loop import LoopResult
+from firmware_host.summary import path_distances
+from firmware_host.ticklog import STAGES
 
 MAX_POINTS = 200_000  # ticks per line or histogram drawn
+
+
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend (no screen on a lab server or CI), imported when
+    the first plot is drawn, not with the session: the import is most of the start-up of
+    every `python -m firmware_host` process (~0.4 s of CPU here), which a console, a CLI
+    check or a test run that draws nothing would otherwise pay."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 class _Every:
@@ -37,6 +46,7 @@ def write_all(result: LoopResult, path, run_dir: Path, rate_hz: float) -> list[s
     """Write the three plots; returns the lines of the ones that failed (also appended to
     events.log). Never raises."""
     failed = []
+    plt = _pyplot()
     for name, draw in (
         ("trajectory.png", _trajectory),
         ("errors.png", _errors),
@@ -60,6 +70,7 @@ def write_all(result: LoopResult, path, run_dir: Path, rate_hz: float) -> list[s
 def _trajectory(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:
     t = _Every(result.ticks)
     # Fig. 10: desired path against the tracked one.
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 6))
     p = path.points_mm
     ax.plot(p[:, 0], p[:, 1], "k--", lw=1.5, label="desired path")
@@ -91,6 +102,7 @@ def _errors(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:
     if not np.isfinite(hd).any():
         hd = t.col("est_heading_deg")
     herr = (t.col("ref_heading_deg") - hd + 180.0) % 360.0 - 180.0
+    plt = _pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     a1.plot(ts, disp, "b-", lw=1)
     a1.set_ylabel("displacement error (mm)")
@@ -113,6 +125,7 @@ def _errors(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:
 def _timing(result: LoopResult, path, run_dir: Path, rate_hz: float) -> None:
     tm = _Every(result.timing)
     # Stage latencies (wall clock).
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4))
     for s in STAGES:
         v = tm.col(f"{s}_us") / 1e3
