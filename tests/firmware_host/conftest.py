@@ -6,8 +6,9 @@ session-scoped `sim_runs` makes each (config, overrides, path, seed) once and ha
 (summary, run folder, result) to every test that asks. The run folder's plots are drawn the
 first time a test asks for them.
 
-Under pytest-xdist each worker has its own session: the modules that share runs are kept on
-one worker (the `sim_runs` xdist group, tests/conftest.py).
+Under pytest-xdist each worker has its own session: the tests that share a run are kept on
+one worker (the `sim_reference` and `sim_stressed` xdist groups, tests/conftest.py), and
+the two groups run on two workers at once.
 """
 
 from __future__ import annotations

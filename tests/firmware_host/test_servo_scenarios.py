@@ -23,25 +23,28 @@ SCENARIOS = {"reference": [], "stressed": STRESSED}
 
 @pytest.fixture(scope="module")
 def runs(sim_runs):
-    """Each scenario's O and N run; the reference ones are test_closed_loop.py's too (shared:
-    tests/firmware_host/conftest.py)."""
-    res = {}
-    for scen, sets in SCENARIOS.items():
+    """runs(scenario, path) -> (summary, time ratio): each run made once for the session;
+    the reference ones are test_closed_loop.py's too (tests/firmware_host/conftest.py). The
+    stressed ones are asked for only by the tests named test_stressed_* (their own xdist
+    group, tests/conftest.py: on another worker than the reference runs)."""
+
+    def get(scen: str, p: str) -> tuple[dict, float]:
+        sets = SCENARIOS[scen]
         cfg = resolve_config(CONFIG, sets)
-        for p in ("O", "N"):
-            s, _, _ = sim_runs.get(p, tuple(sets), with_plots=False)
-            # summary.json's ideal time: path length / the model's speed at b_nominal and f
-            v_nom = SpeedModel.from_params(cfg.servo.model).speed_mm_s(
-                cfg.servo.b_nominal_gauss, cfg.servo.f_hz
-            )
-            assert s["ideal_time_s"] == pytest.approx(make_path(p).length_mm / v_nom, abs=1e-3)
-            res[scen, p] = (s, s["time_ratio"])
-    return res
+        s, _, _ = sim_runs.get(p, tuple(sets), with_plots=False)
+        # summary.json's ideal time: path length / the model's speed at b_nominal and f
+        v_nom = SpeedModel.from_params(cfg.servo.model).speed_mm_s(
+            cfg.servo.b_nominal_gauss, cfg.servo.f_hz
+        )
+        assert s["ideal_time_s"] == pytest.approx(make_path(p).length_mm / v_nom, abs=1e-3)
+        return s, s["time_ratio"]
+
+    return get
 
 
 @pytest.mark.parametrize("path", ["O", "N"])
 def test_reference_scenario_meets_the_issue_targets(runs, path):
-    s, time_ratio = runs["reference", path]
+    s, time_ratio = runs("reference", path)
     assert s["completed"] and s["final_state"] == "STOPPED", s
     assert s["rmsd_mm"] <= 0.5, s
     assert s["heading_rms_deg"] <= 2.0, s
@@ -51,15 +54,22 @@ def test_reference_scenario_meets_the_issue_targets(runs, path):
 
 @pytest.mark.parametrize("path", ["O", "N"])
 def test_stressed_scenario_still_completes_within_one_and_a_half_mm(runs, path):
-    s, _ = runs["stressed", path]
+    s, _ = runs("stressed", path)
     assert s["completed"] and s["final_state"] == "STOPPED", s
     assert s["rmsd_mm"] <= 1.5, s
 
 
+def _turns_in_place_at_the_corners_of_n_only(runs, scen: str) -> None:
+    assert runs(scen, "O")[0]["turn"]["phases"] == 0
+    n_turn = runs(scen, "N")[0]["turn"]
+    assert n_turn["phases"] == 2
+    # a turn of 143 deg in place takes the swimmer's lag a few times over, not more
+    assert 0.3 < n_turn["duration_s"] / 2 < 2.5, n_turn
+
+
 def test_turns_in_place_happen_at_the_corners_of_n_only(runs):
-    for scen in SCENARIOS:
-        assert runs[scen, "O"][0]["turn"]["phases"] == 0
-        n_turn = runs[scen, "N"][0]["turn"]
-        assert n_turn["phases"] == 2
-        # a turn of 143 deg in place takes the swimmer's lag a few times over, not more
-        assert 0.3 < n_turn["duration_s"] / 2 < 2.5, n_turn
+    _turns_in_place_at_the_corners_of_n_only(runs, "reference")
+
+
+def test_stressed_turns_in_place_happen_at_the_corners_of_n_only_too(runs):
+    _turns_in_place_at_the_corners_of_n_only(runs, "stressed")
