@@ -7,7 +7,7 @@ import re
 import sys
 from pathlib import Path
 
-from firmware_host import config, exit_codes, progress, summary
+from firmware_host import config, exit_codes, plots, progress, summary
 from firmware_host.bench_config import BenchConfig
 from firmware_host.commands import CommandSource, RecordSink
 from firmware_host.config import ConfigError
@@ -246,10 +246,6 @@ def execute(
         if held.signal is None:
             try:
                 held.release()
-                # matplotlib is imported by the first plot, not with the session: every
-                # process that only parses, validates or runs (tests, sweeps) saves ~0.4 s
-                from firmware_host import plots
-
                 plots.write_all(result, path, run_dir, 1e9 / result.period_ns)
                 held.hold()
             except Interrupted:

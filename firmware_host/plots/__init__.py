@@ -14,32 +14,51 @@ after the run only."""
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
-import matplotlib
+# matplotlib (~0.4 s of CPU to import) is loaded by the first figure, not with the session:
+# every process that only parses, validates or runs (tests, sweep workers, the console's
+# loop) does without it. The names below come from their modules on first use (PEP 562).
+_FROM = {
+    "MAX_POINTS": "common", "Every": "common", "RunInfo": "common",
+    "errors_figure": "errors", "field_figure": "field", "timing_figure": "timing",
+    "trajectory_figure": "trajectory",
+}  # fmt: skip
 
-matplotlib.use("Agg")  # no screen on a lab server or CI
-
-from firmware_host.plots.common import MAX_POINTS, Every, RunInfo, save  # noqa: E402
-from firmware_host.plots.errors import errors_figure  # noqa: E402
-from firmware_host.plots.field import field_figure  # noqa: E402
-from firmware_host.plots.timing import timing_figure  # noqa: E402
-from firmware_host.plots.trajectory import trajectory_figure  # noqa: E402
-
-__all__ = [
-    "FIGURES", "MAX_POINTS", "Every", "RunInfo", "errors_figure", "field_figure",
-    "timing_figure", "trajectory_figure", "write_all",
-]  # fmt: skip
+__all__ = ["FIGURES", "save", "write_all", *_FROM]
 
 # file name -> how it is drawn from (result, path, info); in the order they are written
 FIGURES = {
-    "trajectory.png": lambda r, p, i: trajectory_figure(r.ticks, p, i),
-    "errors.png": lambda r, p, i: errors_figure(r.ticks, p, i),
-    "field_coils.png": lambda r, p, i: field_figure(
+    "trajectory.png": lambda r, p, i: _get("trajectory_figure")(r.ticks, p, i),
+    "errors.png": lambda r, p, i: _get("errors_figure")(r.ticks, p, i),
+    "field_coils.png": lambda r, p, i: _get("field_figure")(
         r.ticks, i, f'Path "{p.name}": field and coils'
     ),
-    "timing.png": lambda r, p, i: timing_figure(r.timing),
+    "timing.png": lambda r, p, i: _get("timing_figure")(r.timing),
 }
+
+
+def _module(name: str):
+    import matplotlib
+
+    matplotlib.use("Agg")  # no screen on a lab server or CI
+    return importlib.import_module(f"firmware_host.plots.{name}")
+
+
+def _get(name: str):
+    return getattr(_module(_FROM[name]), name)
+
+
+def save(fig, path: Path) -> None:
+    """common.save: write one figure as PNG (here so that a test can replace it)."""
+    _module("common").save(fig, path)
+
+
+def __getattr__(name: str):
+    if name in _FROM:
+        return _get(name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def write_all(result, path, run_dir: Path, rate_hz: float) -> list[str]:
@@ -47,7 +66,7 @@ def write_all(result, path, run_dir: Path, rate_hz: float) -> list[str]:
     (also appended to events.log). Never raises for a figure (an OSError writing events.log
     is swallowed too: the run's own files are what count)."""
     run_dir = Path(run_dir)
-    info = RunInfo.from_run_dir(run_dir, rate_hz)
+    info = _get("RunInfo").from_run_dir(run_dir, rate_hz)
     failed = []
     for name, draw in FIGURES.items():
         try:
