@@ -19,6 +19,10 @@ from hal.current_limits import CurrentLimits
 from sim_hal.amp_emulator import FLAG_IL, FLAG_OT, FLAG_WDG, AmpEmulator
 
 LIMITS = CurrentLimits((3.0, 3.0, 4.0), 50.0)
+# How long a test waits for a reply it expects: only a bound on a hung test. The emulator
+# answers in microseconds, but a loaded machine can hold its thread off the CPU for over a
+# second (seen: read_line(1.0) -> None under load 18); the tests of timeouts set their own.
+REPLY_WAIT_S = 10.0
 
 
 @pytest.fixture
@@ -31,7 +35,7 @@ def emu():
 
 
 def driver(emu, **kw) -> SerialAmpDriver:
-    p = SerialAmpParams(port=emu.port, timeout_s=kw.pop("timeout_s", 0.5), **kw)
+    p = SerialAmpParams(port=emu.port, timeout_s=kw.pop("timeout_s", REPLY_WAIT_S), **kw)
     return SerialAmpDriver(p, LIMITS)  # the default transport: pyserial on the pty
 
 
@@ -146,7 +150,7 @@ def test_every_request_is_answered_ok_or_with_an_error_code(emu, line, reply):
     port = PySerialLines(emu.port, 115200)
     try:
         port.write_line(line)
-        assert port.read_line(1.0) == reply
+        assert port.read_line(REPLY_WAIT_S) == reply
     finally:
         port.close()
 
@@ -156,7 +160,7 @@ def test_per_channel_commands_set_one_channel(emu):
     try:
         for line in ("#1 AMP 2 1.5", "#2 FRQ 2 7.5", "#3 PHS 2 -45"):
             port.write_line(line)
-            assert port.read_line(1.0) == line.split()[0] + " OK"
+            assert port.read_line(REPLY_WAIT_S) == line.split()[0] + " OK"
     finally:
         port.close()
     st = emu.snapshot()
