@@ -111,6 +111,7 @@ class StartUp:
         clock, cam = self.clock, self.camera
         t_end = clock.now_ns() + _WAIT_NS
         got: list[tuple[int, Frame]] = []
+        ages_ns: list[int] = []  # every frame's age on arrival: said when start-up gives up
         while len(got) < n_frames and clock.now_ns() < t_end:
             self._check()
             clock.sleep_until(clock.now_ns() + _POLL_NS)
@@ -119,10 +120,11 @@ class StartUp:
                 now = clock.now_ns()
                 if self.targeted:
                     self.est.update(track_frame(self.tracker, self.est, self.cam_map, f)[1])
+                ages_ns.append(now - f.t_ns)
                 if now - f.t_ns <= self.stale_ns:
                     got.append((now, f))
         if len(got) < n_frames:
-            raise StartupError(f"fewer than {n_frames} fresh camera frames in 2 s")
+            raise StartupError(_too_few_fresh(n_frames, len(got), ages_ns, self.stale_ns))
         return got
 
     def lock_to_camera(self) -> tuple[int, int, Frame]:
@@ -159,3 +161,18 @@ class StartUp:
             f"ticks {(t0 - frame.t_ns - period) / 1e6:.3f} ms after each capture"
         )
         return FirstDeadline(period, t0, lock, arrival_ns, frame)
+
+
+def _too_few_fresh(n_frames: int, n_fresh: int, ages_ns: list[int], stale_ns: int) -> str:
+    """Why start-up gave up on the camera, in words a user can act on: no frames at all, or
+    frames that all arrived older than safety.stale_frame_s (a camera whose latency exceeds
+    the limit never starts: found by the robustness sweep, 3 frames of latency at 50 fps)."""
+    msg = f"fewer than {n_frames} fresh camera frames in 2 s"
+    if not ages_ns:
+        return msg + " (no frame arrived)"
+    age_ms = sorted(ages_ns)[len(ages_ns) // 2] / 1e6
+    return (
+        f"{msg} ({len(ages_ns)} arrived, {n_fresh} fresh; median age on arrival "
+        f"{age_ms:.1f} ms against safety.stale_frame_s = {stale_ns / 1e6:.1f} ms: if the "
+        "camera's latency is above that limit, raise safety.stale_frame_s)"
+    )

@@ -270,3 +270,21 @@ def test_run_refuses_operator_acquisition_without_a_console(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "needs an operator" in err and len(err.strip().splitlines()) == 1
     assert not any(tmp_path.iterdir())  # nothing started
+
+
+def test_a_camera_whose_latency_is_over_the_stale_limit_is_named_at_start_up(
+    tmp_path, capsys, monkeypatch
+):
+    # 3 frames of latency at 50 fps: every frame is 60 ms old on arrival, over the 50 ms
+    # limit, so start-up never gets a fresh one (found by sweeps/robustness.toml); the final
+    # line must say so and what to change, not only "fewer than 6 fresh frames"
+    from firmware_host import session
+
+    monkeypatch.setattr(session.plots, "write_all", lambda *a, **k: None)  # not under test
+    sets = ["--set", "sim.camera.fps=50", "--set", "sim.camera.latency_frames=3"]
+    argv = ["run", "--config", CFG, "--path", "O", "--out", str(tmp_path), "--duration", "3"]
+    assert main(argv + sets) == 1
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("exit 1: fault (SAFE, coils at zero): start-up failed: fewer than 6")
+    assert "0 fresh; median age on arrival 60.0 ms against safety.stale_frame_s = 50.0 ms" in last
+    assert last.endswith("raise safety.stale_frame_s)")
