@@ -19,14 +19,15 @@ demo: $(STAMP)
 console: $(STAMP)
 	$(VPY) -m firmware_host console --config configs/sim.toml --port 8080 --out runs/
 
-# Three workers on two cores: the real-clock tests (~60 s, mostly waiting on the wall clock at
-# SCHED_FIFO) on one, in turn; the rest on the other two, the longest groups first
-# (tests/conftest.py). With two workers the real-clock worker's idle CPU went unused.
+# Two workers on two cores: the real-clock tests on one, in turn, the rest beside them, the
+# longest groups first (tests/conftest.py). Three workers were tried: no faster on a fresh
+# clone (148-164 s against 154 s for two, same session) and one more process competing with
+# the real-clock tests (one of them failed once at -n 3).
 # Bytecode is written (PYTHONDONTWRITEBYTECODE emptied): each worker and each process a test
 # starts would otherwise compile every module and rewrite every test module's asserts anew
 # (a worker's collection: 6.4 s of CPU without the cache, 2.1 s with it, here).
 test: $(STAMP)
-	PYTHONDONTWRITEBYTECODE= $(VPY) -m pytest -q -n 3 --dist loadgroup
+	PYTHONDONTWRITEBYTECODE= $(VPY) -m pytest -q -n 2 --dist loadgroup
 
 lint: $(STAMP)
 	$(VPY) -m ruff check .
