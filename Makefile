@@ -20,8 +20,8 @@ console: $(STAMP)
 	$(VPY) -m firmware_host console --config configs/sim.toml --port 8080 --out runs/
 
 # Two workers on two cores: the real-clock tests on one, in turn, the rest beside them, the
-# longest groups first (tests/conftest.py). Three workers were tried: no faster on a fresh
-# clone (148-164 s against 154 s for two, same session) and one more process competing with
+# longest groups first (tests/conftest.py). Three workers were tried: at most ~10 % faster
+# (fresh clones: 148-164 s of tests at three, 154-172 s at two, same session) and one more process competing with
 # the real-clock tests (one of them failed once at -n 3).
 # Bytecode is written (PYTHONDONTWRITEBYTECODE emptied): each worker and each process a test
 # starts would otherwise compile every module and rewrite every test module's asserts anew
