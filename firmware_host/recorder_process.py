@@ -25,26 +25,23 @@ from __future__ import annotations
 
 import json
 import os
-import queue
 import selectors
 import signal
 import sys
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from firmware_host.console.recorder import ConsoleRecorder
 from firmware_host.console.ring import FrameRing, RecordRing
 from firmware_host.ticklog import IDX, N_FIELDS
-from hal.backends.recording import FrameRecorder, RecordingError, RecordingStats
+from hal.backends.recording import FrameRecorder, RecordingError
 from hal.messages import Frame
 
 PUMP_PERIOD_S = 0.005  # the ring is read this often: 0.5 frame at 100 frames/s
 QUEUE_FRAMES = 64  # frames held for the encoder thread (84 MB at 1280 x 1024 Mono8)
-_STOP = object()
 
 
 @dataclass
@@ -63,31 +60,18 @@ class RecorderSpec:
     camera_map: dict = field(default_factory=dict)  # overlay: CameraCalibration's fields
 
 
-class OverlayWriter:
-    """The overlay video, shaped like FrameRecorder (open, put, close, stats): put() takes
+class OverlayWriter(FrameRecorder):
+    """The overlay video: a FrameRecorder (same queue, thread, CSV and close) whose items are
     the frame and its tick's record out of the record ring (the loop writes the record
-    first); an encoder thread draws (firmware_host.overlay) and encodes each, one CSV row
-    per frame written (frame, seq, t_ns)."""
+    first), drawn (firmware_host.overlay) and encoded in the writer thread."""
 
     def __init__(self, stem: Path, fps_hz: float, fourcc: str, suffix: str, painter, records):
+        super().__init__(stem, fps_hz, "raw", QUEUE_FRAMES)
         self.video_path = stem.with_suffix(suffix)
-        self.csv_path = stem.with_suffix(".csv")
-        self.fps_hz, self.fourcc, self.painter = fps_hz, fourcc, painter
+        self.fourcc, self.painter = fourcc, painter
         self.records: RecordRing = records
-        self.stats = RecordingStats()
         self._by_seq: dict[int, np.ndarray] = {}  # records read, their frame not yet
         self._next_rec = 0
-        self._queue: queue.Queue[Any] = queue.Queue(maxsize=QUEUE_FRAMES)
-        self._thread: threading.Thread | None = None
-        self._writer: Any = None
-        self._csv: Any = None
-
-    def open(self) -> None:
-        """The CSV and the encoder thread (the video opens at the first frame)."""
-        self._csv = open(self.csv_path, "w", newline="")
-        self._csv.write("frame,seq,t_ns\n")
-        self._thread = threading.Thread(target=self._run, name="overlay-writer", daemon=True)
-        self._thread.start()
 
     def record_of(self, seq: int) -> np.ndarray:
         """The record of the tick that tracked frame `seq` (NaN, drawn without marks, if the
@@ -100,47 +84,20 @@ class OverlayWriter:
             del self._by_seq[old]
         return rec if rec is not None else np.full(N_FIELDS, np.nan)
 
-    def put(self, frame: Frame, block: bool = False) -> bool:
-        try:
-            self._queue.put((frame, self.record_of(frame.seq)), block=block)
-            return True
-        except queue.Full:
-            self.stats.not_recorded += 1
-            return False
+    def _item(self, frame: Frame) -> tuple[Frame, np.ndarray]:
+        return frame, self.record_of(frame.seq)
 
-    def close(self) -> RecordingStats:
-        """What is queued is written, then both files closed."""
-        if self._thread is not None:
-            self._queue.put(_STOP)
-            self._thread.join()
-            self._thread = None
-        if self._writer is not None:
-            self._writer.release()
-            self._writer = None
-        if self._csv is not None:
-            self._csv.close()
-            self._csv = None
-        return self.stats
-
-    def _run(self) -> None:
-        import cv2
-
-        while (item := self._queue.get()) is not _STOP:
-            frame, rec = item
-            try:
-                out = self.painter.draw(frame.image, rec)
-                if self._writer is None:
-                    h, w = out.shape[:2]
-                    code = cv2.VideoWriter_fourcc(*self.fourcc)
-                    self._writer = cv2.VideoWriter(str(self.video_path), code, self.fps_hz, (w, h))
-                    if not self._writer.isOpened():
-                        raise RecordingError(f"OpenCV can not write {self.fourcc} here")
-                self._writer.write(out)
-                self._csv.write(f"{self.stats.written},{frame.seq},{frame.t_ns}\n")
-                self.stats.written += 1
-            except Exception as e:  # keep the frames that can be written
-                self.stats.not_recorded += 1
-                self.stats.last_error = f"{type(e).__name__}: {e}"
+    def _write_one(self, item: tuple[Frame, np.ndarray]) -> None:
+        frame, rec = item
+        out = self.painter.draw(frame.image, rec)
+        if self._writer is None:
+            h, w = out.shape[:2]
+            code = self._cv2.VideoWriter_fourcc(*self.fourcc)
+            self._writer = self._cv2.VideoWriter(str(self.video_path), code, self.fps_hz, (w, h))
+            if not self._writer.isOpened():
+                raise RecordingError(f"OpenCV can not write {self.fourcc} here")
+        self._writer.write(out)
+        self._written(frame)
 
 
 def make_writer(spec: RecorderSpec, records: RecordRing):

@@ -86,11 +86,15 @@ class FrameRecorder:
         block=True waits for room instead (not RT-safe): on a virtual clock, where no
         deadline is kept, every frame is recorded."""
         try:
-            self._queue.put(frame, block=block)
+            self._queue.put(self._item(frame), block=block)
             return True
         except queue.Full:
             self.stats.not_recorded += 1
             return False
+
+    def _item(self, frame: Frame) -> Any:
+        """What the writer thread gets for this frame (a subclass may add to it). RT-safe."""
+        return frame
 
     def close(self) -> RecordingStats:
         """Write what is queued, then close both files. Not RT-safe."""
@@ -126,23 +130,25 @@ class FrameRecorder:
 
     def _run(self) -> None:
         """The writer thread: encode frames in order, one CSV row per frame written."""
-        while True:
-            f = self._queue.get()
-            if f is _STOP:
-                return
+        while (item := self._queue.get()) is not _STOP:
             try:
-                if self._writer is None:
-                    self._start_video(f.image)
-                if f.image.shape != self._shape:
-                    raise RecordingError(
-                        f"frame {f.seq} is {f.image.shape}, the recording {self._shape}"
-                    )
-                self._writer.write(f.image)
-                self._csv.write(f"{self.stats.written},{f.seq},{f.t_ns}\n")
-                self.stats.written += 1
+                self._write_one(item)
             except Exception as e:  # keep recording the frames that fit
                 self.stats.not_recorded += 1
                 self.stats.last_error = f"{type(e).__name__}: {e}"
+
+    def _write_one(self, f: Frame) -> None:
+        """Encode one queued item (a frame here) and its CSV row; raise to count it lost."""
+        if self._writer is None:
+            self._start_video(f.image)
+        if f.image.shape != self._shape:
+            raise RecordingError(f"frame {f.seq} is {f.image.shape}, the recording {self._shape}")
+        self._writer.write(f.image)
+        self._written(f)
+
+    def _written(self, f: Frame) -> None:
+        self._csv.write(f"{self.stats.written},{f.seq},{f.t_ns}\n")
+        self.stats.written += 1
 
 
 class RecordingCamera:
