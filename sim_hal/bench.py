@@ -31,7 +31,7 @@ from sim_hal.camera import SimCamera
 from sim_hal.camera_process import ProcessCamera
 from sim_hal.clock import VirtualClock, WallClock
 from sim_hal.coil_driver import SimCoilDriver
-from sim_hal.coil_model import CoilModel, FieldState
+from sim_hal.coil_model import CoilModel
 from sim_hal.params import SimParams
 from sim_hal.render import SceneFeature, SwimmerRenderer
 from sim_hal.swimmer import SwimmerModel
@@ -92,8 +92,9 @@ class SimBench:
             self.camera = SimCamera(
                 self.renderer, self.clock, params.camera, rng_frames, self._advance
             )
-        self._field = FieldState.zero()
+        self._fb = self._ff = self._fphi = self._fphase = 0.0  # the field (FieldState.zero())
         self._next_seq = 0
+        self._next_cap_ns = 0
         s = self.swimmer.state
         self._capture_due(s.x_mm, s.y_mm, s.heading_rad)
 
@@ -112,7 +113,7 @@ class SimBench:
         return self.camera.frame_truth(seq)
 
     def _advance(self) -> None:
-        """Step the physics up to clock.now_ns(). RT-safe (cost ~ steps taken)."""
+        """Step the physics up to clock.now_ns(). RT-safe (cost ~ steps taken, ~5 us each)."""
         now = self.clock.now_ns()
         while self._t_ns + self._dt_ns <= now:
             self._step()
@@ -121,13 +122,18 @@ class SimBench:
         t0 = self._t_ns
         s = self.swimmer.state
         x0, y0, h0 = s.x_mm, s.y_mm, s.heading_rad
-        commands, f_hz = self.coils.tick(t0, self._dt_s)
-        self.coil_model.step(commands, f_hz, self._dt_s)
-        fld = self.coil_model.field(f_hz, self.coils.carrier_phase_rad)
-        self.swimmer.step(self._dt_s, fld.b_gauss, fld.f_hz, fld.direction_rad)
-        self._field = fld
-        self._t_ns = t0 + self._dt_ns
-        self._capture_due(x0, y0, h0)
+        dt_s = self._dt_s
+        coils = self.coils
+        commands, f_hz = coils.tick(t0, dt_s)
+        cm = self.coil_model
+        cm.step(commands, f_hz, dt_s)
+        b, phi, phase = cm.field_parts(coils.carrier_phase_rad)
+        self.swimmer.step(dt_s, b, f_hz, phi)
+        # the field as plain floats: a FieldState is built only when a state is asked for
+        self._fb, self._ff, self._fphi, self._fphase = b, f_hz, phi, phase
+        self._t_ns = t = t0 + self._dt_ns
+        if self._next_cap_ns <= t:
+            self._capture_due(x0, y0, h0)
 
     def _capture_due(self, x0: float, y0: float, h0: float) -> None:
         """Snapshot every capture instant in (t - dt, t] (t = physics time)."""
@@ -146,11 +152,11 @@ class SimBench:
                 self.swimmer.field_scale(st.b_gauss),
             )
             self._next_seq += 1
+        self._next_cap_ns = cam.capture_time_ns(self._next_seq)
 
     def _state(self, t_ns: int, w: float, x0: float, y0: float, h0: float) -> TrueState:
         """State at t_ns, a fraction w into the last step (linear between its ends)."""
         s = self.swimmer.state
-        fld = self._field
         if w >= 1.0:
             x, y, h = s.x_mm, s.y_mm, s.heading_rad
         else:
@@ -159,15 +165,15 @@ class SimBench:
             h = wrap_angle(h0 + w * wrap_angle(s.heading_rad - h0))
         # the field phase runs back from the step's end at 2 pi f
         back_s = (self._t_ns - t_ns) * 1e-9
-        phase = wrap_angle(fld.phase_rad - _TWO_PI * fld.f_hz * back_s)
+        phase = wrap_angle(self._fphase - _TWO_PI * self._ff * back_s)
         return TrueState(
             t_ns,
             x,
             y,
             h,
-            fld.b_gauss,
-            fld.f_hz,
-            fld.direction_rad,
+            self._fb,
+            self._ff,
+            self._fphi,
             self.coil_model.i_amp,
             phase,
             s.speed_mm_s,

@@ -70,6 +70,16 @@ def rotating_field(
     horizontal oscillation's axis is used, and b is half its amplitude (its co-rotating part).
     """
     px, py, pz = phasors_gauss
+    b, phi, phase = rotating_parts(px, py, pz, carrier_phase_rad)
+    return FieldState(b, f_hz, phi, phase)
+
+
+def rotating_parts(
+    px: complex, py: complex, pz: complex, carrier_phase_rad: float
+) -> tuple[float, float, float]:
+    """rotating_field's (b_gauss, direction_rad, phase_rad) without the FieldState. RT-safe.
+
+    The bench calls this every physics step (a frozen dataclass costs ~0.5 us to build)."""
     az = abs(pz)
     if az > 1e-12:
         ref = -1j * pz.conjugate() / az
@@ -77,13 +87,13 @@ def rotating_field(
         big = px if abs(px) >= abs(py) else py
         ab = abs(big)
         if ab <= 1e-12:
-            return FieldState(0.0, f_hz, 0.0, carrier_phase_rad)
+            return 0.0, 0.0, carrier_phase_rad
         ref = big.conjugate() / ab
     phi = math.atan2((py * ref).real, (px * ref).real)
     c_plus = 0.5 * (px * math.cos(phi) + py * math.sin(phi) + 1j * pz)
     b = abs(c_plus)
     phase = carrier_phase_rad + (cmath.phase(c_plus) if b > 0.0 else 0.0)
-    return FieldState(b, f_hz, phi, math.remainder(phase, _TWO_PI))
+    return b, phi, math.remainder(phase, _TWO_PI)
 
 
 class AmplifierAxis:
@@ -174,12 +184,61 @@ class CoilModel:
         self.axes = tuple(AmplifierAxis(p) for p in amplifiers)
         self.cal = coil_cal
         self._c = tuple(float(c) for c in coil_cal.gauss_per_amp)
+        self._key: tuple[float, float] | None = None
+        self._axis_consts: list[tuple] = []
+
+    def _consts(self, omega: float, dt_s: float) -> list[tuple]:
+        """Per axis: (axis, H, loop decay, Z, R-L decay, L w_bw, R - L w_bw, v_max, i_limit)."""
+        key = (omega, dt_s)
+        if key != self._key:
+            out = []
+            for ax in self.axes:
+                h, a_bw, z, a_l = ax._consts(omega, dt_s)
+                lw = ax.l_h * ax.w_bw
+                out.append((ax, h, a_bw, z, a_l, lw, ax.r_ohm - lw, ax.p.v_max_v, ax.p.i_limit_amp))
+            self._axis_consts = out
+            self._key = key
+        return self._axis_consts
 
     def step(self, commands_a: tuple[complex, complex, complex], f_hz: float, dt_s: float) -> None:
-        """Advance all three axes by dt_s under these reference envelopes. RT-safe."""
-        w = _TWO_PI * f_hz
-        for ax, c in zip(self.axes, commands_a, strict=True):
-            ax.step(c, w, dt_s)
+        """Advance all three axes by dt_s under these reference envelopes. RT-safe.
+
+        AmplifierAxis.step for each axis, written out with its constants made once per
+        (f, dt): the same arithmetic in the same order, ~1 us a step for the three."""
+        consts = self._consts(_TWO_PI * f_hz, dt_s)
+        for (ax, h, a_bw, z, a_l, lw, r_lw, vmax, ilim), c in zip(consts, commands_a, strict=True):
+            ac = abs(c)
+            if ac > ilim:
+                c *= ilim / ac
+            i0 = ax.current_a
+            # I' = H C + (I - H C) exp(-(w_bw + jw) dt)
+            i_t = h * c
+            i1 = i_t + (i0 - i_t) * a_bw
+            # V = R I + L w_bw (C - I), at both ends of the step
+            lwc = lw * c
+            v0 = lwc + r_lw * i0
+            v1 = lwc + r_lw * i1
+            if abs(v0) <= vmax and abs(v1) <= vmax:
+                i = i1
+                ax.voltage_v = v1
+                ax.saturated = False
+            else:
+                i = i0
+                v = v0
+                for _ in range(_SAT_SUBSTEPS):
+                    v = lwc + r_lw * i
+                    av = abs(v)
+                    if av > vmax:
+                        v *= vmax / av
+                    # I' = V/Z + (I - V/Z) exp(-Z h / L), V held over the sub-step
+                    i_ss = v / z
+                    i = i_ss + (i - i_ss) * a_l
+                ax.voltage_v = v
+                ax.saturated = True
+            ai = abs(i)
+            if ai > ilim:
+                i *= ilim / ai
+            ax.current_a = i
 
     @property
     def currents_a(self) -> tuple[complex, complex, complex]:
@@ -200,3 +259,11 @@ class CoilModel:
     def field(self, f_hz: float, carrier_phase_rad: float) -> FieldState:
         """The actual rotating field now. RT-safe."""
         return rotating_field(self.field_phasors_gauss(), f_hz, carrier_phase_rad)
+
+    def field_parts(self, carrier_phase_rad: float) -> tuple[float, float, float]:
+        """field()'s (b_gauss, direction_rad, phase_rad), no FieldState built. RT-safe."""
+        cx, cy, cz = self._c
+        a, b, c = self.axes
+        return rotating_parts(
+            cx * a.current_a, cy * b.current_a, cz * c.current_a, carrier_phase_rad
+        )

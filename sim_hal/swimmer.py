@@ -24,6 +24,8 @@ from hal.messages import wrap_angle
 from sim_hal.params import DisturbanceParams, SwimmerParams
 
 _DEG = math.pi / 180.0
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
 _NOISE_BLOCK = 1024  # steps of random draws fetched at once (3 normals a step)
 
 
@@ -73,7 +75,8 @@ class SwimmerModel:
         self._rng = rng
         # The body must stay whole inside the dish: its centre within R - half length.
         self.wall_radius_mm = max(0.0, dish_radius_mm - 0.5 * swimmer.body_length_mm)
-        self._noise = np.empty(0)
+        # normals as Python floats: indexing a list is ~10x cheaper than a numpy scalar
+        self._noise: list[float] = []
         self._k = 0
         x, y, h = start_pose
         sd = disturbance.drift_random_mm_s
@@ -87,14 +90,33 @@ class SwimmerModel:
             disturbance.drift_mm_s * math.cos(c),
             disturbance.drift_mm_s * math.sin(c),
         )
+        # eq. 7's factor 2 pi^2 / (3 L), and the steady heading error bias * lag
+        self._eq7_k = 2.0 * math.pi**2 / (3.0 * swimmer.block_length_mm)
+        self._e_ss = swimmer.heading_bias_deg_s * _DEG * swimmer.heading_lag_s
+        self._dt_key = -1.0
+        self._dt_consts = (0.0, 0.0, 0.0, 0.0)
 
     def _normal(self) -> float:
-        if self._k >= self._noise.size:
-            self._noise = self._rng.standard_normal(3 * _NOISE_BLOCK)
+        if self._k >= len(self._noise):
+            self._noise = self._rng.standard_normal(3 * _NOISE_BLOCK).tolist()
             self._k = 0
-        v = float(self._noise[self._k])
+        v = self._noise[self._k]
         self._k += 1
         return v
+
+    def _consts(self, dt_s: float) -> tuple[float, float, float, float]:
+        """Per-dt factors of the exact step: heading decay, heading noise scale, OU a and q."""
+        if dt_s != self._dt_key:
+            d = self.d
+            a = math.exp(-dt_s / d.drift_random_tau_s)
+            self._dt_consts = (
+                math.exp(-dt_s / self.p.heading_lag_s),
+                d.heading_noise_deg_sqrt_s * _DEG * math.sqrt(dt_s),
+                a,
+                d.drift_random_mm_s * math.sqrt(max(0.0, 1.0 - a * a)),
+            )
+            self._dt_key = dt_s
+        return self._dt_consts
 
     def _wall(self, s: SwimmerState) -> bool:
         r = math.hypot(s.x_mm, s.y_mm)
@@ -112,42 +134,73 @@ class SwimmerModel:
     def step(self, dt_s: float, b_gauss: float, f_hz: float, direction_rad: float) -> None:
         """Advance by dt_s under a constant rotating field (b_gauss, f_hz, direction_rad).
 
-        RT-safe (three normal draws, no allocation but a block refill every 1024 steps)."""
-        s, p, d = self.state, self.p, self.d
+        RT-safe (three normal draws, no allocation but a block refill every 1024 steps).
+        Plain float arithmetic in the order of the module doc's equations (each one exact
+        over the step); wrap_angle and eq7_speed_mm_s are written out here (~2 us a step
+        in all: this runs ten times per camera frame)."""
+        s, p = self.state, self.p
+        decay_h, sig_h, a, q = self._consts(dt_s)
         th0 = s.heading_rad
-        if self.driven(b_gauss, f_hz):
-            v = eq7_speed_mm_s(b_gauss, f_hz, p)
+        if f_hz > 0.0 and b_gauss >= p.min_field_gauss and b_gauss > 0.0:
+            # eq. 7 (eq7_speed_mm_s): v = speed_gain * 2 pi^2/(3L) * (h R / 2)^2 * f
+            h_mm = p.deflection_gain_mm_per_gauss * b_gauss
+            fn = p.natural_freq_hz
+            r = 1.0 if f_hz < fn else (fn / f_hz) ** 2
+            v = p.speed_gain * (self._eq7_k * (0.5 * h_mm * r) ** 2 * f_hz)
             # d theta/dt = (phi - theta)/lag + bias, solved exactly over dt:
             # e(t) = e_ss + (e0 - e_ss) exp(-t/lag), e = theta - phi, e_ss = bias * lag
-            lag = p.heading_lag_s
-            e_ss = p.heading_bias_deg_s * _DEG * lag
-            e0 = wrap_angle(th0 - direction_rad)
-            th1 = direction_rad + e_ss + (e0 - e_ss) * math.exp(-dt_s / lag)
-            dth = wrap_angle(th1 - th0)
+            e_ss = self._e_ss
+            e0 = (th0 - direction_rad + _PI) % _TWO_PI - _PI  # wrap_angle, inlined
+            if e0 >= _PI:
+                e0 = -_PI
+            th1 = direction_rad + e_ss + (e0 - e_ss) * decay_h
+            dth = (th1 - th0 + _PI) % _TWO_PI - _PI
+            if dth >= _PI:
+                dth = -_PI
         else:
             v = 0.0
             dth = 0.0
         th_mid = th0 + 0.5 * dth
-        dth += d.heading_noise_deg_sqrt_s * _DEG * math.sqrt(dt_s) * self._normal()
+        k = self._k
+        noise = self._noise
+        if k + 3 <= len(noise):
+            n_h, n_x, n_y = noise[k], noise[k + 1], noise[k + 2]
+            self._k = k + 3
+        else:  # a block refill falls inside this step's three draws
+            n_h = self._normal()
+            n_x = self._normal()
+            n_y = self._normal()
+        dth += sig_h * n_h
 
         # Ornstein-Uhlenbeck drift, exact: u' = a u + sigma sqrt(1 - a^2) n
-        a = math.exp(-dt_s / d.drift_random_tau_s)
-        q = d.drift_random_mm_s * math.sqrt(max(0.0, 1.0 - a * a))
-        ux = a * s.drift_x_mm_s + q * self._normal()
-        uy = a * s.drift_y_mm_s + q * self._normal()
+        ux0, uy0 = s.drift_x_mm_s, s.drift_y_mm_s
+        ux = a * ux0 + q * n_x
+        uy = a * uy0 + q * n_y
         cx, cy = self._drift_const
-        vx = v * math.cos(th_mid) + cx + 0.5 * (s.drift_x_mm_s + ux)
-        vy = v * math.sin(th_mid) + cy + 0.5 * (s.drift_y_mm_s + uy)
+        vx = v * math.cos(th_mid) + cx + 0.5 * (ux0 + ux)
+        vy = v * math.sin(th_mid) + cy + 0.5 * (uy0 + uy)
 
         x0, y0 = s.x_mm, s.y_mm
-        s.x_mm = x0 + vx * dt_s
-        s.y_mm = y0 + vy * dt_s
-        self._wall(s)
-        s.heading_rad = wrap_angle(th0 + dth)
-        s.drift_x_mm_s, s.drift_y_mm_s = ux, uy
+        x1 = x0 + vx * dt_s
+        y1 = y0 + vy * dt_s
+        rw = self.wall_radius_mm
+        # the dish wall (_wall): the cheap test has a margin so that it never misses a
+        # centre that hypot puts outside by a rounding error
+        if x1 * x1 + y1 * y1 > rw * rw * (1.0 - 1e-9):
+            r = math.hypot(x1, y1)
+            if r > rw:
+                kw = rw / r
+                x1 *= kw
+                y1 *= kw
+        s.x_mm = x1
+        s.y_mm = y1
+        h1 = (th0 + dth + _PI) % _TWO_PI - _PI
+        s.heading_rad = -_PI if h1 >= _PI else h1
+        s.drift_x_mm_s = ux
+        s.drift_y_mm_s = uy
         s.speed_mm_s = v
-        s.vx_mm_s = (s.x_mm - x0) / dt_s
-        s.vy_mm_s = (s.y_mm - y0) / dt_s
+        s.vx_mm_s = (x1 - x0) / dt_s
+        s.vy_mm_s = (y1 - y0) / dt_s
         s.turn_rate_rad_s = dth / dt_s
 
     def field_scale(self, b_gauss: float) -> float:
