@@ -186,6 +186,11 @@ class CoilModel:
         self._c = tuple(float(c) for c in coil_cal.gauss_per_amp)
         self._key: tuple[float, float] | None = None
         self._axis_consts: list[tuple] = []
+        # per axis (axis, H C, loop decay, Z, R-L decay, L w_bw C, R - L w_bw, v_max, i_limit)
+        # for the command tuple _prep_cmds under the constants _prep_consts
+        self._prep: list[tuple] = []
+        self._prep_cmds: tuple | None = None
+        self._prep_consts: list[tuple] | None = None
 
     def _consts(self, omega: float, dt_s: float) -> list[tuple]:
         """Per axis: (axis, H, loop decay, Z, R-L decay, L w_bw, R - L w_bw, v_max, i_limit)."""
@@ -204,18 +209,24 @@ class CoilModel:
         """Advance all three axes by dt_s under these reference envelopes. RT-safe.
 
         AmplifierAxis.step for each axis, written out with its constants made once per
-        (f, dt): the same arithmetic in the same order, ~1 us a step for the three."""
+        (f, dt) and its command terms once per command (the driver holds one tuple while a
+        command is active): the same arithmetic in the same order, ~2 us for the three."""
         consts = self._consts(_TWO_PI * f_hz, dt_s)
-        for (ax, h, a_bw, z, a_l, lw, r_lw, vmax, ilim), c in zip(consts, commands_a, strict=True):
-            ac = abs(c)
-            if ac > ilim:
-                c *= ilim / ac
+        if commands_a is not self._prep_cmds or consts is not self._prep_consts:
+            prep = []
+            for (ax, h, a_bw, z, a_l, lw, r_lw, vmax, ilim), c in zip(
+                consts, commands_a, strict=True
+            ):
+                ac = abs(c)
+                if ac > ilim:  # the reference is clipped to the amplifier's current limit
+                    c *= ilim / ac
+                prep.append((ax, h * c, a_bw, z, a_l, lw * c, r_lw, vmax, ilim))
+            self._prep, self._prep_cmds, self._prep_consts = prep, commands_a, consts
+        for ax, i_t, a_bw, z, a_l, lwc, r_lw, vmax, ilim in self._prep:
             i0 = ax.current_a
-            # I' = H C + (I - H C) exp(-(w_bw + jw) dt)
-            i_t = h * c
+            # I' = H C + (I - H C) exp(-(w_bw + jw) dt)   (i_t = H C)
             i1 = i_t + (i0 - i_t) * a_bw
-            # V = R I + L w_bw (C - I), at both ends of the step
-            lwc = lw * c
+            # V = R I + L w_bw (C - I), at both ends of the step   (lwc = L w_bw C)
             v0 = lwc + r_lw * i0
             v1 = lwc + r_lw * i1
             if abs(v0) <= vmax and abs(v1) <= vmax:

@@ -16,7 +16,9 @@ its outline is drawn, in body_gray, and the water shows through inside.
 
 Frame = LUT(background, illumination gain) -> swimmer in the ROI (blur: coverage averaged over
 poses across the exposure, at least blur_samples of them and <= 1 px apart) -> extra features
-(hooks) -> sensor noise.
+(hooks) -> sensor noise. The gained background is made once per step of a 1/512 gain grid and
+shared by the frames in between; without features the noise goes on over the whole frame in one
+pass from it, and the swimmer's ROI is composited apart with the same noise.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from sim_hal.scene import build_static_scene
 _TWO_PI = 2.0 * math.pi
 _ROI_MARGIN_PX = 2
 _MAX_BLUR_SAMPLES = 64
+_GAIN_STEPS = 512  # the background's illumination gain is held on a 1/512 grid
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,6 +115,18 @@ class SwimmerRenderer:
         self._k = k
         self._exposure_s = camera.exposure_ms * 1e-3
         self._taus_cache: dict[int, tuple[float, ...]] = {}
+        self._gain_key = -1  # the gain step of _gained (the background at that gain)
+        self._gained = self.scene.background_u8
+        self._wrap_exact = False  # whether _gained + any noise stays within 0..255
+        sc = self.scene
+        if sc.noise_pos_u8.size:
+            # the noise as one bank of n mod 256: adding it to a uint8 image is one pass,
+            # exact wherever the sum cannot leave 0..255 (see _background_at)
+            self._noise_wrap = np.subtract(sc.noise_pos_u8, sc.noise_neg_u8)
+            self._noise_max = (int(sc.noise_pos_u8.max()), int(sc.noise_neg_u8.max()))
+        else:
+            self._noise_wrap = sc.noise_pos_u8
+            self._noise_max = (0, 0)
 
     def illumination_gain(self, t_s: float) -> float:
         """Slow illumination change: 1 + A sin(2 pi t / T). RT-safe."""
@@ -198,9 +213,8 @@ class SwimmerRenderer:
         body alone (focus, zoom on the robot; the water is not rescaled)."""
         p = self.p
         g = self.illumination_gain(t_s)
-        lut = np.clip(self._levels * np.float32(g) + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
-        img = cv2.LUT(self.scene.background_u8, lut)
-        h_img, w_img = img.shape
+        clean = self._background_at(g)
+        h_img, w_img = clean.shape
 
         def pose_at(tau: float) -> _Pose:
             return self._pose(
@@ -233,32 +247,97 @@ class SwimmerRenderer:
         v0 = max(0, math.floor(bbox[1]) - _ROI_MARGIN_PX)
         u1 = min(w_img, math.ceil(bbox[2]) + _ROI_MARGIN_PX + 1)
         v1 = min(h_img, math.ceil(bbox[3]) + _ROI_MARGIN_PX + 1)
-        if u1 > u0 and v1 > v0:
-            self._draw_body(img, poses, u0, v0, u1, v1, g)
-        for f in self.features:
-            f.apply(img, t_s, g, bbox)
-        if p.noise_sigma > 0.0:
-            sc = self.scene
+        body = u1 > u0 and v1 > v0
+        sc = self.scene
+        noisy = p.noise_sigma > 0.0
+        if noisy:
             k = self.draw_noise_offset(self._rng) if noise_offset is None else noise_offset
-            n = img.size
-            cv2.add(img, sc.noise_pos_u8[k : k + n].reshape(h_img, w_img), dst=img)
-            cv2.subtract(img, sc.noise_neg_u8[k : k + n].reshape(h_img, w_img), dst=img)
+            n = h_img * w_img
+            pos = sc.noise_pos_u8[k : k + n].reshape(h_img, w_img)
+            neg = sc.noise_neg_u8[k : k + n].reshape(h_img, w_img)
+        if self.features:
+            # features draw on the whole frame between the swimmer and the noise
+            img = clean.copy()
+            if body:
+                img[v0:v1, u0:u1] = self._body_patch(img, poses, u0, v0, u1, v1, g)
+            for f in self.features:
+                f.apply(img, t_s, g, bbox)
+            if noisy:
+                cv2.add(img, pos, dst=img)
+                cv2.subtract(img, neg, dst=img)
+        else:
+            # the noise goes on in one saturating add and subtract over the frame, straight
+            # from the (cached) gained background; the swimmer's ROI is composited on that
+            # background apart and given the same slice of noise (the same pixels as
+            # drawing first and adding the noise after)
+            if noisy and self._wrap_exact:
+                # no pixel can saturate: the modular add is the saturating one, in one pass
+                img = np.add(clean, self._noise_wrap[k : k + n].reshape(h_img, w_img))
+            elif noisy:
+                img = cv2.add(clean, pos)
+                cv2.subtract(img, neg, dst=img)
+            else:
+                img = clean.copy()
+            if body:
+                patch = self._body_patch(clean, poses, u0, v0, u1, v1, g)
+                if noisy:
+                    cv2.add(patch, pos[v0:v1, u0:u1], dst=patch)
+                    cv2.subtract(patch, neg[v0:v1, u0:u1], dst=patch)
+                img[v0:v1, u0:u1] = patch
         if p.helix_pitch_mm > 0.0:
             seen = (2.0 * (mid.hb + mid.hw), 2.0 * mid.hw)
         else:
             seen = (2.0 * (mid.hj + 2.0 * mid.hb), 2.0 * mid.hw)
         return Rendered(img, (mid.cu, mid.cv), bbox, g, seen)
 
-    def _draw_body(
-        self, img: np.ndarray, poses: list[_Pose], u0: int, v0: int, u1: int, v1: int, g: float
-    ) -> None:
-        """Composite the body coverage (averaged over the poses) into img[v0:v1, u0:u1]."""
+    def _background_at(self, g: float) -> np.ndarray:
+        """The static scene at illumination gain g, read-only, shared by frames. RT-safe.
+
+        The gain is held on a grid of 1/_GAIN_STEPS (at most 0.25 gray level from the exact
+        gain at full scale, a sixteenth of the default noise sigma), so one LUT pass over the
+        frame serves every frame until the slow illumination moves a step (every ~5 frames
+        on average, 3 at the steepest, at 100 fps under the default 20 s, +-20 % sine): the
+        LUT was ~0.35 ms of every frame."""
+        key = round(g * _GAIN_STEPS)
+        if key != self._gain_key:
+            gq = np.float32(key / _GAIN_STEPS)
+            lut = np.clip(self._levels * gq + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
+            bg = cv2.LUT(self.scene.background_u8, lut)
+            bg.flags.writeable = False
+            lo, hi, _, _ = cv2.minMaxLoc(bg)
+            up, down = self._noise_max
+            self._wrap_exact = lo >= down and hi + up <= 255
+            self._gained, self._gain_key = bg, key
+        return self._gained
+
+    def _body_patch(
+        self, src: np.ndarray, poses: list[_Pose], u0: int, v0: int, u1: int, v1: int, g: float
+    ) -> np.ndarray:
+        """The body coverage (averaged over the poses) composited on src[v0:v1, u0:u1]: a new
+        uint8 patch of that ROI."""
+        t_px = self.p.outline_px
+        helix = self.p.helix_pitch_mm > 0.0
+        if t_px > 0.0 or helix:
+            cov_b, cov_j = self._coverage_each(poses, u0, v0, u1, v1, t_px, helix)
+        else:
+            cov_b, cov_j = _blocks_coverage(poses, u0, v0, u1, v1)
+        return self._composite(src, cov_b, cov_j, u0, v0, u1, v1, g, len(poses))
+
+    def _coverage_each(
+        self,
+        poses: list[_Pose],
+        u0: int,
+        v0: int,
+        u1: int,
+        v1: int,
+        t_px: float,
+        helix: bool,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Summed (body, joint) coverage of the helix and outline bodies, pose by pose."""
         cov_b = np.zeros((v1 - v0, u1 - u0), dtype=np.float32)
         cov_j = np.zeros_like(cov_b)
         us = np.arange(u0, u1, dtype=np.float32)[None, :]
         vs = np.arange(v0, v1, dtype=np.float32)[:, None]
-        t_px = self.p.outline_px
-        helix = self.p.helix_pitch_mm > 0.0
         pitch = np.float32(_TWO_PI / (max(self.p.helix_pitch_mm, 1e-3) * self._k))
         for q in poses:
             hb, hw = q.hb, q.hw
@@ -266,44 +345,77 @@ class SwimmerRenderer:
                 half_len = hb + hw if helix else q.hj + 2.0 * hb
                 cov_b += _outline_coverage(us, vs, q, half_len, hw, t_px)
                 continue
-            if helix:
-                du = us - np.float32(q.cu)
-                dv = vs - np.float32(q.cv)
-                a = du * np.float32(q.c) + dv * np.float32(q.s)
-                b = dv * np.float32(q.c) - du * np.float32(q.s)
-                # capsule: distance to the axis segment, anti-aliased over a pixel
-                d = np.hypot(np.maximum(np.abs(a) - np.float32(hb), 0.0), b)
-                cov = np.clip(np.float32(hw + 0.5) - d, 0.0, 1.0)
-                # helical bands along the axis: joint_gray at their crests, body_gray between
-                band = np.float32(0.5 * q.band) * (np.float32(1.0) + np.cos(a * pitch))
-                cov_j += cov * band
-                cov_b += cov * (np.float32(1.0) - band)
-                continue
             du = us - np.float32(q.cu)
             dv = vs - np.float32(q.cv)
-            # body frame: a along the axis, b across it
-            a = np.abs(du * np.float32(q.c) + dv * np.float32(q.s))
-            b = np.abs(dv * np.float32(q.c) - du * np.float32(q.s))
-            # box-filter coverage across: clip(hw + 1/2 - |b|, 0, 1)
-            cw = np.clip(np.float32(hw + 0.5) - b, 0.0, 1.0)
-            # along: joint |a| < hj, blocks hj < |a| < hj + 2 hb (both blocks by symmetry)
-            cj = np.clip(np.float32(q.hj + 0.5) - a, 0.0, 1.0)
-            a -= np.float32(q.hj + hb)
-            np.abs(a, out=a)
-            cb = np.clip(np.float32(hb + 0.5) - a, 0.0, 1.0)
-            cov_b += cb * cw
-            cov_j += cj * cw
-        inv_n = np.float32(1.0 / len(poses))
+            a = du * np.float32(q.c) + dv * np.float32(q.s)
+            b = dv * np.float32(q.c) - du * np.float32(q.s)
+            # capsule: distance to the axis segment, anti-aliased over a pixel
+            d = np.hypot(np.maximum(np.abs(a) - np.float32(hb), 0.0), b)
+            cov = np.clip(np.float32(hw + 0.5) - d, 0.0, 1.0)
+            # helical bands along the axis: joint_gray at their crests, body_gray between
+            band = np.float32(0.5 * q.band) * (np.float32(1.0) + np.cos(a * pitch))
+            cov_j += cov * band
+            cov_b += cov * (np.float32(1.0) - band)
+        return cov_b, cov_j
+
+    def _composite(
+        self,
+        src: np.ndarray,
+        cov_b: np.ndarray,
+        cov_j: np.ndarray,
+        u0: int,
+        v0: int,
+        u1: int,
+        v1: int,
+        g: float,
+        n_poses: int,
+    ) -> np.ndarray:
+        """src's ROI with the body of summed coverage (cov_b, cov_j) over n_poses drawn in."""
+        inv_n = np.float32(1.0 / n_poses)
         cov_b *= inv_n
         cov_j *= inv_n
-        region = img[v0:v1, u0:u1]
+        region = src[v0:v1, u0:u1]
         vig = self.scene.vignette_f32[v0:v1, u0:u1]
         p = self.p
         # I = bg (1 - cb - cj) + (body cb + joint cj) * vignette * gain
         body = (np.float32(p.body_gray * g) * cov_b + np.float32(p.joint_gray * g) * cov_j) * vig
         val = region.astype(np.float32) * (np.float32(1.0) - cov_b - cov_j) + body
         np.clip(val + np.float32(0.5), 0.0, 255.0, out=val)
-        region[...] = val.astype(np.uint8)
+        return val.astype(np.uint8)
+
+
+def _blocks_coverage(
+    poses: list[_Pose], u0: int, v0: int, u1: int, v1: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Summed (block, joint) coverage of the two-block body over the poses, ROI-sized.
+
+    Box-filter coverage in the body frame (a along the axis, b across), all poses at once on
+    a (pose, v, u) stack (one numpy pass per operation instead of one per pose and operation):
+        across:  clip(hw + 1/2 - |b|, 0, 1)
+        joint:   clip(hj + 1/2 - |a|, 0, 1)               (|a| < hj)
+        blocks:  clip(hb + 1/2 - ||a| - (hj + hb)|, 0, 1)  (hj < |a| < hj + 2 hb, both blocks)"""
+    k = np.array(
+        [(q.cu, q.cv, q.c, q.s, q.hj + 0.5, q.hj + q.hb, q.hb + 0.5, q.hw + 0.5) for q in poses],
+        dtype=np.float32,
+    )[:, :, None, None]
+    cu, cv, c, s, hj5, hjb, hb5, hw5 = (k[:, i] for i in range(8))
+    du = np.arange(u0, u1, dtype=np.float32)[None, None, :] - cu  # (pose, 1, u)
+    dv = np.arange(v0, v1, dtype=np.float32)[None, :, None] - cv  # (pose, v, 1)
+    a = du * c + dv * s
+    np.abs(a, out=a)
+    b = dv * c - du * s
+    np.abs(b, out=b)
+    cw = np.subtract(hw5, b, out=b)
+    np.clip(cw, 0.0, 1.0, out=cw)
+    cj = hj5 - a
+    np.clip(cj, 0.0, 1.0, out=cj)
+    a -= hjb
+    np.abs(a, out=a)
+    cb = np.subtract(hb5, a, out=a)
+    np.clip(cb, 0.0, 1.0, out=cb)
+    cb *= cw
+    cj *= cw
+    return cb.sum(axis=0), cj.sum(axis=0)
 
 
 def _outline_coverage(

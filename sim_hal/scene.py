@@ -1,7 +1,8 @@
 """What the camera sees that does not move: water, dish rim, vignetting, and the noise bank.
 
-All of it is made once (about 0.1 s) so a frame costs a LUT, a small ROI and two saturating
-adds. Pixel (u, v) is the pixel whose centre is at integer (u, v) (the OpenCV convention).
+All of it is made once (about 0.1 s) so a frame costs a small ROI and two saturating adds (and
+a LUT when the illumination gain has moved a step). Pixel (u, v) is the pixel whose centre is
+at integer (u, v) (the OpenCV convention).
 """
 
 from __future__ import annotations
