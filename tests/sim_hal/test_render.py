@@ -4,6 +4,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from hal import CameraCalibration
 from sim_hal import SimCameraParams, SwimmerParams, SwimmerRenderer
 from sim_hal.features import BurnedInText, Glare
 from sim_hal.render import ColourSwimmerRenderer
@@ -215,3 +216,65 @@ def test_a_colour_renderer_draws_each_channel_with_its_own_levels_at_one_place()
     # the same body outline in every channel: the red one's bright blob centroid is the centre
     cu, cv = darkest_blob_centroid(255 - out.image[:, :, 2], 255.0 - 60.0)
     assert math.hypot(cu - out.centre_px[0], cv - out.centre_px[1]) < 0.1
+
+
+# -- the fast paths draw what the plain order draws -------------------------------------------
+
+SMALL_CAL = CameraCalibration(px_per_mm=10.0, u0_px=160.0, v0_px=128.0)
+SMALL = SimCameraParams(width_px=320, height_px=256)  # the default levels, noise and flicker
+
+
+class NoOp:
+    """A feature that draws nothing: it makes render() take the plain order (the swimmer on
+    the whole frame, the features, then the saturating noise over everything)."""
+
+    def apply(self, image, t_s, gain, body_bbox_px):
+        pass
+
+
+@pytest.mark.parametrize(
+    "cam, one_pass",
+    [
+        (SMALL, True),  # the default levels: no pixel can saturate, the modular add is used
+        # bright water and a black rim saturate both ways; a black body saturates in its ROI
+        (replace(SMALL, water_gray=250.0, rim_gray=0.0, body_gray=0.0, noise_sigma=8.0), False),
+    ],
+)
+def test_the_fast_frame_is_byte_identical_to_drawing_first_and_adding_noise_after(cam, one_pass):
+    fast = SwimmerRenderer(cam, SW, SMALL_CAL, 10.0, np.random.default_rng(3))
+    plain = SwimmerRenderer(cam, SW, SMALL_CAL, 10.0, np.random.default_rng(3), (NoOp(),))
+    rng = np.random.default_rng(4)
+    for t_s in (0.0, 0.37, 4.9, 11.2, 15.0):  # gains 1.0 .. 1.2 .. 0.8
+        x_mm, y_mm = rng.uniform(-6.0, 6.0, 2)
+        heading = rng.uniform(-math.pi, math.pi)
+        kw = dict(
+            vx_mm_s=300.0 * rng.standard_normal(),  # motion blur: several poses
+            vy_mm_s=-90.0,
+            turn_rate_rad_s=20.0,
+            bend_rate_rad_s=69.0,
+            noise_offset=int(rng.integers(fast.scene.noise_offsets)),
+        )
+        a = fast.render(x_mm, y_mm, heading, 1.3, t_s, **kw)
+        b = plain.render(x_mm, y_mm, heading, 1.3, t_s, **kw)
+        assert fast._wrap_exact is one_pass  # the path under test was the one taken
+        assert np.array_equal(a.image, b.image)
+        assert a.gain == b.gain and a.bbox_px == b.bbox_px
+        u0, v0, u1, v1 = (round(c) for c in a.bbox_px)
+        assert a.image[v0:v1, u0:u1].min() < 0.5 * cam.water_gray  # the body is in the frame
+
+
+def test_the_background_is_within_one_gray_level_of_the_exact_illumination_gain():
+    cam = replace(SMALL, noise_sigma=0.0)
+    r = SwimmerRenderer(cam, SW, SMALL_CAL, 10.0, np.random.default_rng(3))
+    bg = r.scene.background_u8.astype(np.float64)
+    far = (slice(0, 60), slice(0, 320))  # away from the body at the origin
+    diffs = []
+    for t_s in np.linspace(0.0, 20.0, 41):
+        out = r.render(0.0, 0.0, 0.0, 0.0, float(t_s))
+        exact = np.clip(np.floor(bg * out.gain + 0.5), 0, 255)[far]
+        diff = np.abs(out.image[far].astype(np.float64) - exact)
+        assert diff.max() <= 1.0
+        diffs.append(diff.mean())
+    # the gain is held at most 1/1024 from the exact one: a pixel at level L rounds the other
+    # way with probability <= L/1024 (~0.1 at these levels), about half that on average
+    assert np.mean(diffs) < 0.1
