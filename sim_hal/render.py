@@ -118,15 +118,12 @@ class SwimmerRenderer:
         self._gain_key = -1  # the gain step of _gained (the background at that gain)
         self._gained = self.scene.background_u8
         self._wrap_exact = False  # whether _gained + any noise stays within 0..255
-        sc = self.scene
-        if sc.noise_pos_u8.size:
-            # the noise as one bank of n mod 256: adding it to a uint8 image is one pass,
-            # exact wherever the sum cannot leave 0..255 (see _background_at)
-            self._noise_wrap = np.subtract(sc.noise_pos_u8, sc.noise_neg_u8)
-            self._noise_max = (int(sc.noise_pos_u8.max()), int(sc.noise_neg_u8.max()))
-        else:
-            self._noise_wrap = sc.noise_pos_u8
-            self._noise_max = (0, 0)
+
+    def __getstate__(self) -> dict:
+        """Pickled (to a render process) without the gained background: it is remade there."""
+        state = self.__dict__.copy()
+        state["_gain_key"], state["_gained"] = -1, self.scene.background_u8
+        return state
 
     def illumination_gain(self, t_s: float) -> float:
         """Slow illumination change: 1 + A sin(2 pi t / T). RT-safe."""
@@ -272,7 +269,7 @@ class SwimmerRenderer:
             # drawing first and adding the noise after)
             if noisy and self._wrap_exact:
                 # no pixel can saturate: the modular add is the saturating one, in one pass
-                img = np.add(clean, self._noise_wrap[k : k + n].reshape(h_img, w_img))
+                img = np.add(clean, sc.noise_mod_u8[k : k + n].reshape(h_img, w_img))
             elif noisy:
                 img = cv2.add(clean, pos)
                 cv2.subtract(img, neg, dst=img)
@@ -302,10 +299,12 @@ class SwimmerRenderer:
         if key != self._gain_key:
             gq = np.float32(key / _GAIN_STEPS)
             lut = np.clip(self._levels * gq + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
-            bg = cv2.LUT(self.scene.background_u8, lut)
+            sc = self.scene
+            bg = cv2.LUT(sc.background_u8, lut)
             bg.flags.writeable = False
-            lo, hi, _, _ = cv2.minMaxLoc(bg)
-            up, down = self._noise_max
+            # the LUT is monotonic: the gained range is the LUT of the scene's range
+            lo, hi = (int(lut[v]) for v in sc.background_range_u8)
+            up, down = sc.noise_max_gray
             self._wrap_exact = lo >= down and hi + up <= 255
             self._gained, self._gain_key = bg, key
         return self._gained

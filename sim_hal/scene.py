@@ -8,7 +8,10 @@ at integer (u, v) (the OpenCV convention).
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -39,6 +42,26 @@ class StaticScene:
         """Number of distinct noise slices (0: no noise)."""
         n = self.background_u8.size
         return max(0, self.noise_pos_u8.size - n + 1) if self.noise_pos_u8.size else 0
+
+    @cached_property
+    def noise_mod_u8(self) -> np.ndarray:
+        """The noise as one bank of n mod 256 (pos - neg, wrapping): added to a uint8 image
+        in one modular pass it is the saturating add wherever the sum stays in 0..255."""
+        out = np.subtract(self.noise_pos_u8, self.noise_neg_u8)
+        out.flags.writeable = False
+        return out
+
+    @cached_property
+    def noise_max_gray(self) -> tuple[int, int]:
+        """(largest positive, largest negative) noise value of the bank, gray levels."""
+        if not self.noise_pos_u8.size:
+            return (0, 0)
+        return (int(self.noise_pos_u8.max()), int(self.noise_neg_u8.max()))
+
+    @cached_property
+    def background_range_u8(self) -> tuple[int, int]:
+        """(darkest, brightest) level of background_u8."""
+        return (int(self.background_u8.min()), int(self.background_u8.max()))
 
 
 def _dish_map_mm(cal: CameraCalibration, w: int, h: int) -> np.ndarray:
@@ -80,10 +103,44 @@ def _vignette(w: int, h: int, strength: float) -> np.ndarray:
     return (1.0 / (1.0 + np.float32(k2) * rho2) ** 2).astype(np.float32)
 
 
+# The scenes made last, by their arguments and the Generator's state before (see below).
+_SCENES: OrderedDict[tuple, tuple[StaticScene, dict]] = OrderedDict()
+_SCENES_KEPT = 2  # ~12 MB each at 1280 x 1024
+_SCENES_LOCK = threading.Lock()
+
+
 def build_static_scene(
     p: SimCameraParams, cal: CameraCalibration, dish_radius_mm: float, rng: np.random.Generator
 ) -> StaticScene:
-    """Make the static scene. Not RT-safe (about 0.1 s at 1280 x 1024)."""
+    """Make the static scene. Not RT-safe (about 0.06 s at 1280 x 1024, half of it the noise).
+
+    A scene is a pure function of the arguments and the Generator's state: a repeat of one
+    of the last two (same parameters, same state) returns that scene's read-only arrays and
+    leaves the Generator where building it would have left it. A process that runs many
+    benches of one config (the test suite, a demo after a test) builds it once."""
+    bits = rng.bit_generator
+    key = (p, cal, float(dish_radius_mm), type(bits).__name__, repr(bits.state))
+    with _SCENES_LOCK:
+        hit = _SCENES.get(key)
+        if hit is not None:
+            _SCENES.move_to_end(key)
+    if hit is not None:
+        scene, state_after = hit
+        bits.state = state_after
+        return scene
+    scene = _make_scene(p, cal, dish_radius_mm, rng)
+    for a in (scene.background_u8, scene.vignette_f32, scene.noise_pos_u8, scene.noise_neg_u8):
+        a.flags.writeable = False  # shared by every renderer built from these arguments
+    with _SCENES_LOCK:
+        _SCENES[key] = (scene, bits.state)
+        while len(_SCENES) > _SCENES_KEPT:
+            _SCENES.popitem(last=False)
+    return scene
+
+
+def _make_scene(
+    p: SimCameraParams, cal: CameraCalibration, dish_radius_mm: float, rng: np.random.Generator
+) -> StaticScene:
     w, h = p.width_px, p.height_px
     r_mm = _dish_map_mm(cal, w, h)
     inside = _ramp(np.float32(dish_radius_mm) - r_mm, cal.px_per_mm)
