@@ -62,8 +62,11 @@ class Capture:
         )
 
 
-def render_capture(renderer: SwimmerRenderer, args: tuple) -> Rendered:
-    """Render from Capture.render_args(). RT-safe."""
+def render_capture(
+    renderer: SwimmerRenderer, args: tuple, out: np.ndarray | None = None
+) -> Rendered:
+    """Render from Capture.render_args() (into out when given, see SwimmerRenderer.render).
+    RT-safe."""
     x, y, heading, phase, t_s, scale, vx, vy, turn, bend_rate, noise = args
     return renderer.render(
         x,
@@ -77,6 +80,7 @@ def render_capture(renderer: SwimmerRenderer, args: tuple) -> Rendered:
         turn_rate_rad_s=turn,
         bend_rate_rad_s=bend_rate,
         noise_offset=noise,
+        out=out,
     )
 
 

@@ -277,8 +277,7 @@ def serve(req_fd: str, done_fd: str, path: str) -> None:
         while (msg := req.recv()) is not None:
             seq, slot, a = msg
             t0 = time.perf_counter_ns()
-            out = render_capture(renderer, a)
-            buf[slot] = out.image
+            out = render_capture(renderer, a, out=buf[slot])  # straight into its slot
             done.send((seq, out.centre_px, out.bbox_px, time.perf_counter_ns() - t0))
     except EOFError:  # the parent went away
         pass

@@ -198,6 +198,7 @@ class SwimmerRenderer:
         noise_offset: int | None = None,
         tilt_rad: float = 0.0,
         size_scale: float = 1.0,
+        out: np.ndarray | None = None,
     ) -> Rendered:
         """Render the swimmer with its true (un-wobbled) centre at (x_mm, y_mm). RT-safe.
 
@@ -207,7 +208,9 @@ class SwimmerRenderer:
         camera draws it per capture so a frame does not depend on when it is read); None
         draws one from the renderer's own Generator. tilt_rad tilts the body's axis out of
         the image plane (pi/2: seen end-on, a helix is then a disk); size_scale magnifies the
-        body alone (focus, zoom on the robot; the water is not rescaled)."""
+        body alone (focus, zoom on the robot; the water is not rescaled). out: a C-contiguous
+        uint8 H x W array to render into (a render process's shared slot: no copy), else a
+        new one."""
         p = self.p
         g = self.illumination_gain(t_s)
         clean = self._background_at(g)
@@ -252,9 +255,14 @@ class SwimmerRenderer:
             n = h_img * w_img
             pos = sc.noise_pos_u8[k : k + n].reshape(h_img, w_img)
             neg = sc.noise_neg_u8[k : k + n].reshape(h_img, w_img)
+        if out is None:
+            out = np.empty_like(clean)
+        elif out.shape != clean.shape or out.dtype != np.uint8 or not out.flags.c_contiguous:
+            raise ValueError(f"render: out must be C-contiguous uint8 {clean.shape}")
+        img = out
         if self.features:
             # features draw on the whole frame between the swimmer and the noise
-            img = clean.copy()
+            np.copyto(img, clean)
             if body:
                 img[v0:v1, u0:u1] = self._body_patch(img, poses, u0, v0, u1, v1, g)
             for f in self.features:
@@ -263,18 +271,18 @@ class SwimmerRenderer:
                 cv2.add(img, pos, dst=img)
                 cv2.subtract(img, neg, dst=img)
         else:
-            # the noise goes on in one saturating add and subtract over the frame, straight
-            # from the (cached) gained background; the swimmer's ROI is composited on that
-            # background apart and given the same slice of noise (the same pixels as
-            # drawing first and adding the noise after)
+            # the noise goes on over the whole frame in one pass, straight from the (cached)
+            # gained background; the swimmer's ROI is composited on that background apart and
+            # given the same slice of noise (the same pixels as drawing first and adding the
+            # noise after)
             if noisy and self._wrap_exact:
                 # no pixel can saturate: the modular add is the saturating one, in one pass
-                img = np.add(clean, sc.noise_mod_u8[k : k + n].reshape(h_img, w_img))
+                np.add(clean, sc.noise_mod_u8[k : k + n].reshape(h_img, w_img), out=img)
             elif noisy:
-                img = cv2.add(clean, pos)
+                cv2.add(clean, pos, dst=img)
                 cv2.subtract(img, neg, dst=img)
             else:
-                img = clean.copy()
+                np.copyto(img, clean)
             if body:
                 patch = self._body_patch(clean, poses, u0, v0, u1, v1, g)
                 if noisy:
@@ -477,8 +485,11 @@ class ColourSwimmerRenderer:
         **kw: float,
     ) -> Rendered:
         """SwimmerRenderer.render for each channel, merged to H x W x 3 BGR; the noise slices
-        are drawn per channel (kw noise_offset is ignored). RT-safe but 3x the Mono8 cost."""
+        are drawn per channel (kw noise_offset is ignored; out is not taken: the channels are
+        merged into a new image). RT-safe but 3x the Mono8 cost."""
         kw.pop("noise_offset", None)
+        if kw.pop("out", None) is not None:
+            raise ValueError("ColourSwimmerRenderer.render: out is for Mono8 frames only")
         outs = [
             ch.render(x_mm, y_mm, heading_rad, bend_phase_rad, t_s,
                       noise_offset=ch.draw_noise_offset(self._rng), **kw)

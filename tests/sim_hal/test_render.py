@@ -258,6 +258,10 @@ def test_the_fast_frame_is_byte_identical_to_drawing_first_and_adding_noise_afte
         b = plain.render(x_mm, y_mm, heading, 1.3, t_s, **kw)
         assert fast._wrap_exact is one_pass  # the path under test was the one taken
         assert np.array_equal(a.image, b.image)
+        slot = np.zeros_like(a.image)  # a render process's frame buffer
+        for r in (fast, plain):
+            into = r.render(x_mm, y_mm, heading, 1.3, t_s, out=slot, **kw)
+            assert into.image is slot and np.array_equal(slot, a.image)
         assert a.gain == b.gain and a.bbox_px == b.bbox_px
         u0, v0, u1, v1 = (round(c) for c in a.bbox_px)
         assert a.image[v0:v1, u0:u1].min() < 0.5 * cam.water_gray  # the body is in the frame
