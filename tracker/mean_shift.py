@@ -209,16 +209,8 @@ class MeanShift:
         return self.projector.project_all(image)
 
     def _start(self, image: np.ndarray, body: BodyPose) -> None:
-        self.model = TargetModel(image, body, self.params)
-        m, p = self.model, self.params
-        # what one update reads around its seed: the mean-shift ROI, then a search window
-        # (its half diagonal) up to the reach and the search margin away
-        self._roi_half = (
-            m.half + math.ceil(p.reach_px) + math.ceil(0.5 * math.hypot(m.window_w, m.window_h))
-            + p.search_margin_px + 4
-        )  # fmt: skip
+        self._set_model(TargetModel(image, body, self.params))
         self._frame_level0 = frame_level(image)
-        self._likelihood = None
         self._center = (body.cx, body.cy)
         self._heading = body.heading_rad
         self._turn = 0.0
@@ -226,6 +218,18 @@ class MeanShift:
         self._lost = False
         self._along = 0.0
         self._velocity = (0.0, 0.0)
+
+    def _set_model(self, model: TargetModel) -> None:
+        """Track with this target model from now on (init, or a rebuild at a new size)."""
+        self.model = m = model
+        p = self.params
+        # what one update reads around its seed: the mean-shift ROI, then a search window
+        # (its half diagonal) up to the reach and the search margin away
+        self._roi_half = (
+            m.half + math.ceil(p.reach_px) + math.ceil(0.5 * math.hypot(m.window_w, m.window_h))
+            + p.search_margin_px + 4
+        )  # fmt: skip
+        self._likelihood = None
 
     # ---------------------------------------------------------------- update
     def update(

@@ -19,12 +19,13 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
+from hal import wrap_angle
 from tracker.geometry import apply, border_level, rotated_bbox, rotated_patch
 from tracker.mean_shift import MeanShift, mean_shift
 from tracker.redetect import headings_to_try
 from tracker.result import TrackResult
 from tracker.scale import SizeTracker, probe_shape, seen_size
-from tracker.target import DARK, BodyPose, TrackerInitError, measure_body
+from tracker.target import DARK, BodyPose, TargetModel, TrackerInitError, measure_body
 from tracker.template import TemplateModel, match
 
 # growth of the body footprint that limits the heading moments, px
@@ -45,9 +46,17 @@ _HOLLOW_FILL = 0.5
 _SIZE_NCC = 0.7
 # the seen size is measured on every this-many-th committed frame (0.05 s at 100 fps)
 _SIZE_EVERY = 5
+# ... or every this-many-th while it is changing (the smoothed size off the model's by more
+# than _SIZE_MOVING): a tumble or a zoom is followed with less lag
+_SIZE_EVERY_MOVING = 2
+_SIZE_MOVING = 1.03
 # ... and only where the probe's four edges see the water within this fraction of its level
-# (a wider spread is a step, the dish rim, not a gradient)
+# per _SIZE_EVEN_LIGHT_PX of the probe's length (a wider spread is a step, the dish rim, not
+# a gradient; the vignetting's gradient spreads the edges of a longer probe further)
 _SIZE_EVEN_LIGHT = 0.1
+_SIZE_EVEN_LIGHT_PX = 132.0
+# the step of a rebuild due on the next good frame (MSFTM._commit)
+_NONE, _BUILD = 0, 1
 
 
 class MSFTM(MeanShift):
@@ -55,6 +64,22 @@ class MSFTM(MeanShift):
 
     def _start(self, image: np.ndarray, body: BodyPose) -> None:
         super()._start(image, body)
+        self._start_template(image)
+        m = self.model
+        assert m is not None
+        b = m.body
+        # the seen size as the probe measures it here is the reference of the box's scale
+        ref = self._probe(image, b.cx, b.cy, b.heading_rad, b.length_px, b.width_px)
+        self._size = SizeTracker(*(ref or (b.length_px, b.width_px)))
+        self._size_count = 0
+        # no probe here (uneven light): the first one that succeeds becomes the reference
+        self._size_ref_pending = ref is None
+        self._rebuild_step = _NONE
+        self._rebuild_body: tuple[BodyPose, tuple[float, float], float] | None = None
+
+    def _start_template(self, image: np.ndarray) -> None:
+        """T_0, the fill kernel and the body footprint of the model, at its body pose in
+        this image. RT-safe (template-sized patches)."""
         self._ms_offset = (0.0, 0.0)
         m = self.model
         assert m is not None
@@ -72,12 +97,6 @@ class MSFTM(MeanShift):
         u = np.abs(np.arange(tw, dtype=np.float32) - 0.5 * (tw - 1))
         v = np.abs(np.arange(th, dtype=np.float32) - 0.5 * (th - 1))
         self._footprint = ((v[:, None] <= half_w) & (u[None, :] <= half_l)).astype(np.float32)
-        # the seen size as the probe measures it here is the reference of the box's scale
-        ref = self._probe(image, b.cx, b.cy, b.heading_rad, b.length_px, b.width_px)
-        self._size = SizeTracker(*(ref or (b.length_px, b.width_px)))
-        self._size_count = 0
-        # no probe here (uneven light): the first one that succeeds becomes the reference
-        self._size_ref_pending = ref is None
 
     def _flip_direction(self) -> None:
         super()._flip_direction()
@@ -119,12 +138,18 @@ class MSFTM(MeanShift):
         # only where T_k matched well (a body half washed out by glare is not a smaller body),
         # and every _SIZE_EVERY-th frame (the size changes slowly against the frame rate)
         self._size_count += 1
-        if (
-            self._fill_kernel is None and r.template_accepted and r.ncc >= _SIZE_NCC
-            and self._size_count >= _SIZE_EVERY
-        ):  # fmt: skip
-            self._size_count = 0
-            self._follow_size(image, r)
+        if self._fill_kernel is None and r.template_accepted:
+            # a rebuild is spread over two frames: the probe that calls for it measures the
+            # body, the next frame builds the model, so that no update pays for all of it
+            # (issue 13: p99 <= 2.5 ms while the size changes); T_k of the old size matches a
+            # changed body less well, so the second step only needs T_k accepted
+            if self._rebuild_step == _BUILD:
+                self._build_rebuild(image, r)
+            elif self._size_count >= self._size_every() and (
+                r.ncc >= _SIZE_NCC or self._size_moving()
+            ):
+                self._size_count = 0
+                self._follow_size(image, r)
         # T_k follows the body only on a confident match at a measured heading
         if r.template_accepted and r.ncc >= self.params.template_update_threshold:
             a = _OFFSET_BLEND
@@ -248,7 +273,8 @@ class MSFTM(MeanShift):
         edges = (patch[:t], patch[-t:], patch[:, :t], patch[:, -t:])
         top, bottom, left, right = (float(np.median(e)) for e in edges)
         level = 0.25 * (top + bottom + left + right)
-        if max(top, bottom, left, right) - min(top, bottom, left, right) > _SIZE_EVEN_LIGHT * level:
+        even = _SIZE_EVEN_LIGHT * level * max(1.0, pw / _SIZE_EVEN_LIGHT_PX)
+        if max(top, bottom, left, right) - min(top, bottom, left, right) > even:
             return None  # a step (the dish rim), not a gradient: no plane fits it
         ph_, pw_ = patch.shape
         gu = np.float32((right - left) / max(pw_ - 1, 1))
@@ -260,10 +286,21 @@ class MSFTM(MeanShift):
         thr = water * np.float32(1.0 - m.polarity * self.params.contrast_fraction * m.contrast_rel)
         return seen_size(m.polarity * (thr - patch.astype(np.float32)) > 0.0)
 
+    def _size_moving(self) -> bool:
+        """The smoothed seen size has moved off the model's by more than _SIZE_MOVING."""
+        lm, wm = self._size.model
+        r_l, r_w = self._size.length_px / max(lm, 1.0), self._size.width_px / max(wm, 1.0)
+        return max(r_l, 1.0 / r_l, r_w, 1.0 / r_w) > _SIZE_MOVING
+
+    def _size_every(self) -> int:
+        """Frames between two probes: fewer while the seen size is moving (a tumble, a zoom:
+        followed with less lag, and while T_k, of the old size, matches less well)."""
+        return _SIZE_EVERY_MOVING if self._size_moving() else _SIZE_EVERY
+
     def _follow_size(self, image: np.ndarray, r: TrackResult) -> None:
         """Measure the seen size on a good frame; rebuild the model when it has changed by
-        more than tracker.scale.REBUILD_RATIO (a tumbling or zoomed robot). RT-safe except
-        for the rebuild (an init's measurement, a few per size change)."""
+        more than tracker.scale.REBUILD_RATIO (a tumbling or zoomed robot). RT-safe (one
+        probe patch); a rebuild is bounded (see _rebuild)."""
         heading = r.heading if r.heading is not None else self._heading
         length, width = self._box_size()
         got = self._probe(image, r.center[0], r.center[1], heading, length, width)
@@ -275,11 +312,11 @@ class MSFTM(MeanShift):
             return
         self._size.update(got)
         if self._size.rebuild_due():
-            self._rebuild(image, r)
+            self._measure_rebuild(image, r)
 
-    def _rebuild(self, image: np.ndarray, r: TrackResult) -> None:
-        """A new target model (histograms, template, kernel) measured on this frame at the
-        tracked pose, the track's motion state kept. Not RT-safe."""
+    def _measure_rebuild(self, image: np.ndarray, r: TrackResult) -> None:
+        """Rebuild, step 1: measure the body at the tracked pose and size (measure_body:
+        the body's blob, not debris or a second body beside it). Bounded (~0.5-1 ms)."""
         m = self.model
         assert m is not None
         p = self.params
@@ -289,17 +326,71 @@ class MSFTM(MeanShift):
                            1.3 * width + 8.0)  # fmt: skip
         kind = "dark" if m.polarity == DARK else "bright"
         try:
-            body = measure_body(image, box, p.contrast_fraction, heading, kind,
-                                p.min_contrast_gray)  # fmt: skip
+            body = _measure_rebuilt(image, box, p, heading, kind)
         except TrackerInitError:
             # keep the model; try again once the size has moved on by another step
             self._size.rebuilt(self._size.length_px, self._size.width_px)
+            self._rebuild_step = _NONE
             return
         if r.heading is None:
             # no axis seen now (end-on): the body frame keeps the track's heading
             body = replace(body, heading_rad=self._heading)
-        keep = (self._center, self._heading, self._turn, self._along, self._velocity,
-                self._low, self._frame_level0)  # fmt: skip
-        self._start(image, body)
-        (self._center, self._heading, self._turn, self._along, self._velocity, self._low,
-         self._frame_level0) = keep  # fmt: skip
+        # where the track was: the next step moves the body by the track's motion since
+        self._rebuild_body = (body, r.center, self._heading)
+        self._rebuild_step = _BUILD
+
+    def _build_rebuild(self, image: np.ndarray, r: TrackResult) -> None:
+        """Rebuild, step 2: a new target model (histograms, template, kernel) on this frame,
+        with the body measured in step 1 moved by the track's motion since; the track's
+        motion state kept. Bounded (~0.5-0.8 ms: histograms, T_0 and a probe)."""
+        assert self._rebuild_body is not None
+        body, (x0, y0), h0 = self._rebuild_body
+        self._rebuild_body = None
+        self._rebuild_step = _NONE
+        body = replace(
+            body, cx=body.cx + r.center[0] - x0, cy=body.cy + r.center[1] - y0,
+            heading_rad=wrap_angle(body.heading_rad + self._heading - h0),
+        )  # fmt: skip
+        self._set_model(TargetModel(image, body, self.params))
+        self._start_template(image)
+        # the seen size as the probe measures it at the new model is its size reference
+        ref = self._probe(image, body.cx, body.cy, body.heading_rad, body.length_px,
+                          body.width_px)  # fmt: skip
+        if ref is not None:
+            self._size.rebuilt(*ref)
+        else:
+            self._size.rebuilt(self._size.length_px, self._size.width_px)
+
+
+# a rebuild measures a body whose box is larger than this (px^2) on a 2x downsampled ROI:
+# measure_body's cost grows with the area (~3 ms of CPU at 1.6 x the reference size, ~0.8
+# ms on the half-resolution ROI), and a body that large keeps ~15 x 50 px there
+_REBUILD_HALF_AREA = 4000.0
+
+
+def _measure_rebuilt(
+    image: np.ndarray, box: tuple[int, int, int, int], p, heading: float, kind: str
+) -> BodyPose:
+    """measure_body for a rebuild (no noise test: the body is being tracked): on a large
+    body at half resolution (INTER_AREA), the pose and size mapped back to full-resolution
+    pixels. Raises TrackerInitError. Bounded (~0.5-1 ms)."""
+    x, y, w, h = box
+    if w * h <= _REBUILD_HALF_AREA:
+        return measure_body(image, box, p.contrast_fraction, heading, kind, p.min_contrast_gray,
+                            check_noise=False)  # fmt: skip
+    # the ROI measure_body would read (the box grown by a quarter of its larger side), even
+    # sized and aligned so that small pixel i covers full pixels 2 i, 2 i + 1
+    grow = math.ceil(0.25 * max(w, h) + 4.0)
+    hgt, wid = image.shape[:2]
+    x0, y0 = max((x - grow) // 2 * 2, 0), max((y - grow) // 2 * 2, 0)
+    x1, y1 = min(x + w + grow, wid) // 2 * 2, min(y + h + grow, hgt) // 2 * 2
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        raise TrackerInitError(f"rebuild box {box} lies outside the image")
+    small = cv2.resize(image[y0:y1, x0:x1], ((x1 - x0) // 2, (y1 - y0) // 2),
+                       interpolation=cv2.INTER_AREA)  # fmt: skip
+    sbox = (0.5 * (x - x0), 0.5 * (y - y0), 0.5 * w, 0.5 * h)
+    b = measure_body(small, sbox, p.contrast_fraction, heading, kind, p.min_contrast_gray,
+                     check_noise=False)  # fmt: skip
+    # small pixel centre i is full-resolution 2 i + 0.5
+    return replace(b, cx=x0 + 2.0 * b.cx + 0.5, cy=y0 + 2.0 * b.cy + 0.5,
+                   length_px=2.0 * b.length_px, width_px=2.0 * b.width_px)  # fmt: skip

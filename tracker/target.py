@@ -16,7 +16,6 @@ from tracker.heading import dark_moments, resolve_heading
 from tracker.histogram import (
     background_weights,
     bin_lut,
-    epanechnikov,
     kernel_histogram,
     weighted_model,
 )
@@ -108,6 +107,7 @@ def measure_body(
     heading_hint_rad: float | None = None,
     polarity: str = "auto",
     min_contrast_gray: float = 15.0,
+    check_noise: bool = True,
 ) -> BodyPose:
     """Centre, axis and extent of the body inside bbox (x, y, w, h) px, dark or bright.
 
@@ -120,6 +120,9 @@ def measure_body(
     of their connected blobs the one covering most of bbox is the body (debris beside it, a
     shadow's edge or the rim are other blobs). Its centre and axis are the contrast-weighted
     moments of that blob alone.
+
+    check_noise=False leaves out the test of the body's contrast against the water's noise
+    (a rebuild of a body being tracked: ~0.3 ms of full-ROI percentiles).
 
     Raises TrackerInitError (a ValueError) saying why when the box holds no body. Not
     RT-safe (init and acquisition)."""
@@ -163,20 +166,9 @@ def measure_body(
     cyi = min(max(round(y + 0.5 * h) - oy, 0), g.shape[0] - 1)
     cxi = min(max(round(x + 0.5 * w) - ox, 0), g.shape[1] - 1)
     kind = "dark" if sign == DARK else "bright"
-    # the body must stand out of the water's own texture and noise: a robust sigma from the
-    # water side of the ROI's contrast distribution (the body lies all on the other side)
-    # (smoothed first: the body is a coherent blob, the sensor noise is not)
-    cs = cv2.GaussianBlur(c, (0, 0), _SMOOTH_PX)
-    med, p16 = (float(a) for a in np.percentile(cs, (50.0, 16.0)))
-    sigma = med - p16
-    peak_s = float(np.percentile(cs[by0:by1, bx0:bx1], _PEAK_PERCENTILE))
-    wc = float(water[cyi, cxi])
-    need = max(min_contrast_gray, _NOISE_SIGMAS * sigma * wc)
-    if (peak_s - med) * wc < need:
-        raise TrackerInitError(
-            f"no {kind} target inside bbox {bbox}: contrast {(peak_s - med) * wc:.1f} gray is "
-            f"below {need:.1f} (min_contrast_gray, or {_NOISE_SIGMAS:g} sigma of the water)"
-        )
+    if check_noise:
+        _check_noise(c, (by0, by1, bx0, bx1), float(water[cyi, cxi]), min_contrast_gray, kind,
+                     bbox)  # fmt: skip
     thr = np.float32(contrast_fraction * peak)
     mask = (c > thr).astype(np.uint8)
     n, labels, _, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
@@ -219,6 +211,31 @@ def measure_body(
     return BodyPose(cx, cy, heading, length, width, level, sign, max(peak * wl, 1.0))
 
 
+def _check_noise(
+    c: np.ndarray,
+    box: tuple[int, int, int, int],
+    wc: float,
+    min_contrast_gray: float,
+    kind: str,
+    bbox: object,
+) -> None:
+    """Raise TrackerInitError unless the body in box (rows, cols of c) stands out of the
+    water's own texture and noise: a robust sigma from the water side of the ROI's contrast
+    distribution (the body lies all on the other side), smoothed first (the body is a
+    coherent blob, the sensor noise is not); wc is the water level there."""
+    by0, by1, bx0, bx1 = box
+    cs = cv2.GaussianBlur(c, (0, 0), _SMOOTH_PX)
+    med, p16 = (float(a) for a in np.percentile(cs, (50.0, 16.0)))
+    sigma = med - p16
+    peak_s = float(np.percentile(cs[by0:by1, bx0:bx1], _PEAK_PERCENTILE))
+    need = max(min_contrast_gray, _NOISE_SIGMAS * sigma * wc)
+    if (peak_s - med) * wc < need:
+        raise TrackerInitError(
+            f"no {kind} target inside bbox {bbox}: contrast {(peak_s - med) * wc:.1f} gray is "
+            f"below {need:.1f} (min_contrast_gray, or {_NOISE_SIGMAS:g} sigma of the water)"
+        )
+
+
 def _water_surface(g: np.ndarray, dark: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     """Least-squares quadratic I(u, v) over the pixels away from the dark ones."""
     hgt, wid = g.shape
@@ -229,7 +246,14 @@ def _water_surface(g: np.ndarray, dark: np.ndarray, fallback: np.ndarray) -> np.
     # subsampled index i is full-resolution pixel 2 i; coordinates scaled to [-1, 1]
     u, v = 4.0 * us / max(wid, 1) - 1.0, 4.0 * vs / max(hgt, 1) - 1.0
     a = np.column_stack((np.ones_like(u), u, v, u * u, u * v, v * v))
-    coef, *_ = np.linalg.lstsq(a, g[::2, ::2][away].astype(np.float64), rcond=None)
+    y = g[::2, ::2][away].astype(np.float64)
+    # the normal equations (A'A) c = A'y: a 6 x 6 solve, where lstsq's SVD of the tall A cost
+    # ~4 ms of CPU on a zoomed body (init and rebuild); the coordinates are in [-1, 1], so A'A
+    # is well conditioned
+    try:
+        coef = np.linalg.solve(a.T @ a, a.T @ y)
+    except np.linalg.LinAlgError:  # the water pixels on a line: no unique surface
+        coef, *_ = np.linalg.lstsq(a, y, rcond=None)
     uu = (2.0 * np.arange(wid) / max(wid, 1) - 1.0)[None, :]
     vv = (2.0 * np.arange(hgt) / max(hgt, 1) - 1.0)[:, None]
     c0, c1, c2, c3, c4, c5 = coef
@@ -250,6 +274,8 @@ class TargetModel:
     background-weighted model Q'_u of one target, plus the body-frame template size."""
 
     def __init__(self, image: np.ndarray, body: BodyPose, p: MSFTMParams) -> None:
+        """Not RT-safe, but bounded: ~0.4 ms of CPU for a body 1.6 x the reference (a
+        rebuild on the hot path, tracker.msftm), ~0.15 ms at the reference size."""
         self.body = body
         self.bins = p.bins
         # bandwidth h: the kernel circle must hold the body at any heading
@@ -269,13 +295,20 @@ class TargetModel:
         # Q_u (eq. 8) inside the kernel, O_u of the background box outside it
         bh = math.ceil(p.background_scale * self.h)
         roi, ox, oy = self._square(image, cxi, cyi, bh)
-        b = bin_lut(p.bins)[roi]
+        b = cv2.LUT(roi, bin_lut(p.bins))
+        # ||(X - X_i) / h||^2 as a sum of the column and row terms (one full-size pass)
+        ih2 = 1.0 / (self.h * self.h)
         dx = np.arange(roi.shape[1]) + ox - body.cx
         dy = np.arange(roi.shape[0]) + oy - body.cy
-        r2 = (dx[None, :] ** 2 + dy[:, None] ** 2) / (self.h * self.h)
-        self.q = kernel_histogram(b, epanechnikov(r2), p.bins)
-        outside = (r2 >= 1.0).astype(np.float64)
-        self.o = kernel_histogram(b, outside, p.bins)
+        r2 = (dx * dx * ih2)[None, :] + (dy * dy * ih2)[:, None]
+        # k = max(1 - r2, 0), the Epanechnikov profile, in place
+        k = np.subtract(1.0, r2)
+        np.maximum(k, 0.0, out=k)
+        self.q = kernel_histogram(b, k, p.bins)
+        # O_u: a plain count of the pixels outside the kernel circle (cv2.calcHist on a mask)
+        outside = (r2 >= 1.0).view(np.uint8)
+        o = cv2.calcHist([b], [0], outside, [p.bins], [0, p.bins]).ravel().astype(np.float64)
+        self.o = o / o.sum() if o.sum() > 0.0 else o
         if p.background_weighted:
             self.v = background_weights(self.o)
         else:
