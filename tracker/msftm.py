@@ -55,6 +55,10 @@ _SIZE_MOVING = 1.03
 # a gradient; the vignetting's gradient spreads the edges of a longer probe further)
 _SIZE_EVEN_LIGHT = 0.1
 _SIZE_EVEN_LIGHT_PX = 132.0
+# a rebuild's measured body must be within these ratios of the seen (smoothed) size: the
+# width hardly changes as the body tumbles, the length does (and the smoothed size lags it)
+_REBUILD_AGREE_WIDTH = 1.25
+_REBUILD_AGREE_LENGTH = 1.6
 # the step of a rebuild due on the next good frame (MSFTM._commit)
 _NONE, _BUILD = 0, 1
 
@@ -327,6 +331,11 @@ class MSFTM(MeanShift):
         kind = "dark" if m.polarity == DARK else "bright"
         try:
             body = _measure_rebuilt(image, box, p, heading, kind)
+            r_l = max(body.length_px / length, length / body.length_px)
+            r_w = max(body.width_px / width, width / body.width_px)
+            if r_w > _REBUILD_AGREE_WIDTH or r_l > _REBUILD_AGREE_LENGTH:
+                # the blob is not the body the probe saw: tweezers or debris touching it
+                raise TrackerInitError(f"measured size off the seen size ({r_l:.2f}, {r_w:.2f})")
         except TrackerInitError:
             # keep the model; try again once the size has moved on by another step
             self._size.rebuilt(self._size.length_px, self._size.width_px)

@@ -29,7 +29,7 @@ _WIDTH_BAND_FRACTION = 0.8
 # blend of each measurement into the smoothed size
 _SIZE_BLEND = 0.3
 # the model is rebuilt when the smoothed size departs from it by more than this ratio
-REBUILD_RATIO = 1.1
+REBUILD_RATIO = 1.05
 
 
 def probe_shape(length_px: float, width_px: float) -> tuple[int, int]:
