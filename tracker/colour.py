@@ -39,7 +39,22 @@ class Projection:
 
     def apply(self, bgr: np.ndarray) -> np.ndarray:
         """H x W uint8 projection of an H x W x 3 uint8 image. Cost ~ H * W (not RT-safe on a
-        whole frame; RT-safe on an ROI)."""
+        whole frame; RT-safe on an ROI).
+
+        The candidates' shapes take OpenCV's specialised paths (cv2.transform's general 3 ->
+        1 matrix costs ~0.4 ns/px, here: ~100 us on the tracker's ROI of a colour frame): the
+        luminance is cv2.cvtColor's (the same weights, fixed point: within a gray level), one
+        channel is extracted, two channels are blended with cv2.addWeighted (the same
+        rounding as cv2.transform); any other projection falls back to cv2.transform."""
+        nz = [(i, w) for i, w in enumerate(self.weights_bgr) if w != 0.0]
+        if self.name == "gray" and self.offset == 0.0:
+            return cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        if len(nz) == 1 and nz[0][1] == 1.0 and self.offset == 0.0:
+            return cv2.extractChannel(bgr, nz[0][0])
+        if len(nz) == 2:
+            (i, wi), (j, wj) = nz
+            a, b = cv2.extractChannel(bgr, i), cv2.extractChannel(bgr, j)
+            return cv2.addWeighted(a, wi, b, wj, self.offset)
         out = cv2.transform(bgr, self.matrix)
         return out[:, :, 0] if out.ndim == 3 else out
 
