@@ -32,11 +32,17 @@ from tracker.template import TemplateModel, match
 _FOOTPRINT_GROW_PX = 4
 # blend of each confident frame's (mean-shift - template) offset into the seed offset
 _OFFSET_BLEND = 0.3
+# a match away from the prediction (mean shift left the search window) wins over the
+# prediction's own window only by more than this NCC
+_JUMP_NCC = 0.05
 # a template pixel within this fraction of the body's contrast from T_k's water is water; an
 # image pixel beyond this fraction of it from the local water is body-like (both far from the
 # body's anti-aliased edge values)
 _WATER_FRACTION = 0.15
 _BODY_FRACTION = 0.55
+# a re-detected place is taken only where T_k matches at least this well (a wrong place, the
+# rim or a shadow's edge, can pass epsilon: taken, it is then tracked for good)
+_FOUND_NCC = 0.75
 # headings tried at a re-detected place (across the half turn: 15 deg apart)
 _REDETECT_HEADINGS = 12
 # a body whose clearly-body pixels cover less than this fraction of its measured rectangle is
@@ -121,7 +127,10 @@ class MSFTM(MeanShift):
     def _is_found(self, r: TrackResult) -> bool:
         """A re-detected place is the target only when both measures are good: rho not low
         and T_k accepted there (a wrong place can pass one of them)."""
-        return r.bhattacharyya >= self.params.lost_bhattacharyya and r.template_accepted
+        return (
+            r.bhattacharyya >= self.params.lost_bhattacharyya and r.template_accepted
+            and r.ncc >= _FOUND_NCC
+        )  # fmt: skip
 
     def _is_low(self, r: TrackResult) -> bool:
         p = self.params
@@ -177,9 +186,11 @@ class MSFTM(MeanShift):
         best = self._match_at(image, fix.x - ox, fix.y - oy, pred)
         if math.hypot(fix.x - ox - start[0], fix.y - oy - start[1]) > p.search_margin_px:
             # mean shift left S(k) of its seed: dark clutter (the dish rim) can pull it off a
-            # thin body, so the seed's own window competes
+            # thin body, so the seed's own window competes; the body does not jump, so the
+            # match away from the prediction must be clearly the better one (a glare-lit
+            # outline matches T_k nearly as well one body-width along its own sides)
             alt = self._match_at(image, float(start[0]), float(start[1]), pred)
-            if alt[0] > best[0]:
+            if alt[0] > best[0] - _JUMP_NCC:
                 best = alt
         n, cu, cv, window, tf = best
         accepted = n > p.epsilon
