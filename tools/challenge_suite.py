@@ -522,8 +522,15 @@ SPECS: dict[str, ScenarioSpec] = {
         ),  # fmt: skip
     )
 }
-# not met yet (issue 13: MSFTM well below 99 % within 1 mm), so not in the suite that make
-# test and the benchmark run by default; `--scenarios glare120` scores it
+# not met yet (issue 13: MSFTM below 99 % within 1 mm), so not in the suite that make test
+# and the benchmark run by default; `--scenarios glare120` scores it. glare120: 93.8 % within
+# 1 mm (1000 frames, seed 1; 3.3 % while a re-detected place needed only N > epsilon and the
+# rim was taken for good). Why: where a +120 patch crosses the body the water saturates at 255
+# and the body is lifted to the water's usual gray; over the patch's gradient T_k's NCC falls
+# below epsilon and mean shift (histograms of the gain-normalized gray) drifts ~2 mm with the
+# patch; the track is lost after 3 frames and taken back once the patch has passed (~0.3 s).
+# Meeting it needs matching on a locally normalized contrast (the water level under the
+# patch), not built yet.
 UNMET_SCENARIOS: tuple[str, ...] = ("glare120",)
 SCENARIOS: tuple[str, ...] = tuple(n for n in SPECS if n not in UNMET_SCENARIOS)
 # the seven scenarios of the first suite (dark reference swimmer; kept no worse)
