@@ -22,6 +22,7 @@ import numpy as np
 from hal import wrap_angle
 from tracker.geometry import apply, border_level, rotated_bbox, rotated_patch
 from tracker.mean_shift import MeanShift, mean_shift
+from tracker.params import MSFTMParams
 from tracker.redetect import headings_to_try
 from tracker.result import TrackResult
 from tracker.scale import SizeTracker, probe_shape, seen_size
@@ -315,7 +316,7 @@ class MSFTM(MeanShift):
     def _follow_size(self, image: np.ndarray, r: TrackResult) -> None:
         """Measure the seen size on a good frame; rebuild the model when it has changed by
         more than tracker.scale.REBUILD_RATIO (a tumbling or zoomed robot). RT-safe (one
-        probe patch); a rebuild is bounded (see _rebuild)."""
+        probe patch); a rebuild is bounded (_measure_rebuild, then _build_rebuild)."""
         heading = r.heading if r.heading is not None else self._heading
         length, width = self._box_size()
         got = self._probe(image, r.center[0], r.center[1], heading, length, width)
@@ -389,7 +390,7 @@ _REBUILD_HALF_AREA = 4000.0
 
 
 def _measure_rebuilt(
-    image: np.ndarray, box: tuple[int, int, int, int], p, heading: float, kind: str
+    image: np.ndarray, box: tuple[int, int, int, int], p: MSFTMParams, heading: float, kind: str
 ) -> BodyPose:
     """measure_body for a rebuild (no noise test: the body is being tracked): on a large
     body at half resolution (INTER_AREA), the pose and size mapped back to full-resolution

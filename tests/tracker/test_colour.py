@@ -70,3 +70,22 @@ def test_an_update_projects_only_its_roi_and_exactly_as_the_whole_frame():
     # the projection is I = w . (B, G, R) + offset, saturated
     b, g, r = (int(v) for v in bgr[40, 90])
     assert int(full[40, 90]) == pytest.approx(min(max(0.5 * (r - g) + 127.5, 0), 255), abs=1)
+
+
+def test_every_candidate_projection_is_the_linear_map_it_names():
+    # the fast paths (cvtColor, extractChannel, addWeighted) must give what
+    # w . (B, G, R) + offset gives (cv2.transform), the map choose_projection scored
+    rng = np.random.default_rng(5)
+    bgr = rng.integers(0, 256, (64, 80, 3), dtype=np.uint8)
+    for p in CANDIDATES:
+        w = np.array(p.weights_bgr, np.float64)
+        want = np.clip(np.rint(bgr.astype(np.float64) @ w + p.offset), 0, 255)
+        got = p.apply(bgr)
+        assert got.shape == bgr.shape[:2] and got.dtype == np.uint8
+        # the luminance in OpenCV's fixed point: within a gray level; the others exact up to
+        # the rounding of a value that lies on .5
+        assert np.abs(got.astype(np.float64) - want).max() <= 1.0, p.name
+        assert np.mean(got != want) < 0.01, p.name
+    odd = Projection("odd", (0.2, 0.3, 0.5), 10.0)  # any other map: cv2.transform
+    want = np.clip(np.rint(bgr.astype(np.float64) @ np.array(odd.weights_bgr) + 10.0), 0, 255)
+    assert np.abs(odd.apply(bgr).astype(np.float64) - want).max() <= 1.0

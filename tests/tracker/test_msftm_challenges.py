@@ -10,6 +10,7 @@ import pytest
 
 from hal import wrap_angle
 from sim_hal.features import Twin
+from tools.bench_tracker import iou
 from tools.challenge_suite import SCENARIOS, build, occlusion_window
 from tracker import MSFTM
 
@@ -24,6 +25,8 @@ PX_PER_MM = 10.0
 # the size is measured every 5th frame), so a two-block template lines up with one block or
 # the other: a few px (issue 13's 1 mm holds)
 SUBPIXEL_PX = {"outline": 2.0, "tumbling": 2.0, "zoom": 4.0}
+# box IoU with the true box per frame, of the runs above (filled by _run)
+_IOU: dict[str, np.ndarray] = {}
 
 
 @functools.cache
@@ -32,7 +35,7 @@ def _run(name: str):
     parametrized one; the arrays are not modified)."""
     run = build(name, N_FRAMES_OF.get(name, N_FRAMES), SEED)
     tr = MSFTM()
-    err, head, lost, occluded, no_axis = [], [], [], [], []
+    err, head, lost, occluded, no_axis, ious = [], [], [], [], [], []
     for image, gt in run.frames():
         if gt.index == 0:
             tr.init(image, gt.bbox, heading_rad=gt.heading_rad)
@@ -48,7 +51,9 @@ def _run(name: str):
         elif gt.has_axis is False:  # seen end-on: "no heading", not a wrong one
             no_axis.append(r.heading is None)
         lost.append(r.lost)
+        ious.append(iou(r.bbox, gt.bbox))
         occluded.append(gt.occluded)
+    _IOU[name] = np.array(ious)
     return run, np.array(err), np.array(head), np.array(lost), np.array(occluded), no_axis
 
 
@@ -95,3 +100,14 @@ def test_a_second_swimmer_passing_close_by_does_not_take_the_track():
     )
     assert gap < 7.0
     assert not lost.any() and err.max() < 1.0 * PX_PER_MM
+
+
+@pytest.mark.parametrize("name", ["tumbling", "zoom"])
+def test_the_box_follows_a_body_whose_seen_size_changes(name):
+    run = _run(name)[0]
+    scale = [run.size_scale(t) for t in run.trajectory.t_s[1:]]
+    tilt = [run.tilt_rad(t) for t in run.trajectory.t_s[1:]]
+    # the run really changes the seen size: zoom by >= 1.3 x, tumbling to end-on (a disk)
+    assert max(scale) >= 1.3 or max(tilt) >= 0.45 * math.pi
+    box = _IOU[name]
+    assert np.mean(box >= 0.5) >= 0.95 and np.mean(box) >= 0.7
