@@ -47,6 +47,14 @@ class RunParams:
         "it leaves the dish; both centred on the dish (a CSV is always in mm)",
         choices=("fit", "mm"),
     )
+    # off where nobody looks at the figures (a sweep's runs, tests): drawing them costs more
+    # CPU than a short run itself (~0.9 s against ~0.3 s for 0.3 s of path O, issue 10)
+    plots: bool = param(
+        True,
+        "-",
+        doc="draw the run folder's figures (trajectory.png, errors.png, timing.png) after the "
+        "run; false: summary and logs only, and events.log says so",
+    )
     sim_camera_process: bool = param(
         True, "-", doc="realtime sim bench: render frames in their own process, like a camera"
     )

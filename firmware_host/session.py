@@ -243,7 +243,9 @@ def execute(
                 link.close()
             if recorder is not None:  # idempotent: closed already unless the loop raised
                 recorder.close()
-        if held.signal is None:
+        if held.signal is None and not cfg.run.plots:
+            _append_event(run_dir, "plots not drawn: run.plots = false")
+        elif held.signal is None:
             try:
                 held.release()
                 plots.write_all(result, path, run_dir, 1e9 / result.period_ns)
