@@ -9,7 +9,8 @@ is stopped here, on every way out.
 3. The command line without a cluster: --check, the real bench refused, --report-only.
 
 One module: one pytest-xdist group (tests/conftest.py), so that the two clusters never run
-at once. Each run is 0.3 s of simulated time (~1-2 s of a core, most of it the plots).
+at once. Each run is 0.3 s of simulated time without its figures (run.plots = false: no
+test reads them, and drawing them cost ~1 s of a core a run, three times the run itself).
 """
 
 from __future__ import annotations
@@ -42,6 +43,9 @@ duration_s = 0.3
 sampling = "lhs"
 runs = {runs}
 seed = 7
+
+[set]
+"run.plots" = false
 
 [vary]
 "sim.swimmer.speed_gain" = {{ uniform = [0.5, 1.0] }}
