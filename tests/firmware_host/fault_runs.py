@@ -39,6 +39,15 @@ WIDE = [
     "safety.max_miss_streak=1000",
 ]
 
+# The watchdog is not about frames: a quarter of the pixels (the same 10 px/mm, the dish
+# centre at the image centre) renders and tracks ~3x cheaper, on either clock.
+SMALL_FRAMES = [
+    "sim.camera.width_px=640",
+    "sim.camera.height_px=512",
+    "camera_map.u0_px=320",
+    "camera_map.v0_px=256",
+]
+
 # kind -> (FaultyCamera kind, its keyword arguments, config overrides, words in the reason)
 FAULTS = {
     # timeouts well above a shared VM's stalls, which must not trip them before the fault
@@ -104,7 +113,9 @@ class FaultRun:
 
 def run_with_fault(out: Path, monkeypatch, kind: str, *, realtime: bool) -> FaultRun:
     cam_kind, kw, sets, _ = FAULTS[kind]
-    cfg = session.resolve_config(CONFIG, ["run.duration_s=3.0", *WIDE, *sets], realtime=realtime)
+    cfg = session.resolve_config(
+        CONFIG, ["run.duration_s=3.0", *SMALL_FRAMES, *WIDE, *sets], realtime=realtime
+    )
     made: dict[str, object] = {}
     real_build = _BUILD_DEVICES
 

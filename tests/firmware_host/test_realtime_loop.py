@@ -45,6 +45,7 @@ from tests.firmware_host.fault_runs import (
     CONFIG,
     FAULTS,
     RUNNING,
+    SMALL_FRAMES,
     WIDE,
     expected_safe_row,
     first_safe_row,
@@ -87,7 +88,9 @@ class RtRun:
 def rt_run(tmp_path_factory):
     """One run of DURATION_S, never redone, with the machine probe beside it."""
     loop_cpu, probe_cpus = loop_and_probe_cpus()
+    # no figures: no test here reads them (their ~1.5 s of CPU after the run is the plots')
     sets = [f"run.duration_s={DURATION_S}", *WIDE, f"timing.cpu_affinity={loop_cpu}"]
+    sets.append("run.plots=false")
     cfg = session.resolve_config(CONFIG, sets, realtime=True)
     made = {}
     real_build = session.build_devices
@@ -271,7 +274,7 @@ def test_sigint_zeroes_the_coils_flushes_the_log_and_exits_non_zero(tmp_path):
             dev.coils = FaultyCoils(dev.coils, trig)
             return dev
         session.build_devices = with_signal
-        wide = [a for w in {WIDE!r} for a in ("--set", w)]
+        wide = [a for w in {[*SMALL_FRAMES, *WIDE]!r} for a in ("--set", w)]
         sys.exit(cli.main(["run", "--config", "{CONFIG}", "--path", "O", "--realtime",
                            "--duration", "20", "--out", "{tmp_path}", *wide]))
         """
