@@ -108,12 +108,13 @@ def test_summary_has_every_figure_the_issue_names(runs):
 
 def test_same_config_and_seed_give_byte_identical_tick_logs(tmp_path, monkeypatch):
     monkeypatch.setattr(session.plots, "write_all", lambda *a, **k: None)  # not under test
-    cfg = resolve_config(CONFIG, ["run.duration_s=4.0", *SMALL_FRAMES])
+    # 2 s: past start-up and into the path, every stage and the noise draws in each tick
+    cfg = resolve_config(CONFIG, ["run.duration_s=2.0", *SMALL_FRAMES])
     _, a, _ = execute(cfg, "N", tmp_path / "a")
     _, b, _ = execute(cfg, "N", tmp_path / "b")
     ta, tb = (a / "ticks.csv").read_bytes(), (b / "ticks.csv").read_bytes()
-    assert len(ta.splitlines()) == 401
+    assert len(ta.splitlines()) == 201
     assert ta == tb
-    other = resolve_config(CONFIG, ["run.duration_s=4.0", "sim.seed=2", *SMALL_FRAMES])
+    other = resolve_config(CONFIG, ["run.duration_s=2.0", "sim.seed=2", *SMALL_FRAMES])
     _, c, _ = execute(other, "N", tmp_path / "c")
     assert (c / "ticks.csv").read_bytes() != ta
