@@ -194,20 +194,22 @@ class FakeConsoleServer:
         return ws
 
     async def _pump(self) -> None:
-        """Ticks at 50 Hz, a frame every third tick (~17 fps), the path when it changes."""
+        """Ticks at 20 Hz, a frame every second tick (10 fps), the path when it changes: the
+        page's tests wait on what it shows, never on the rate, and each tick is a redraw that
+        Chromium renders in software (0.52 s of CPU a second at 50 Hz / 17 fps, 0.36 here)."""
         k = 0
         sent_path: list | None = None
         w, h = CONFIG["image_w_px"], CONFIG["image_h_px"]
         while True:
-            await asyncio.sleep(0.02)
+            await asyncio.sleep(0.05)
             k += 1
             with self._lock:
                 self.tick["tick"] = k
-                self.tick["t_ns"] = k * 20_000_000
+                self.tick["t_ns"] = k * 50_000_000
                 text = json.dumps(self.tick)
                 path = list(self.path_px)
             frame = (
-                struct.pack("<QQ", k, k * 20_000_000) + jpeg_frame(w, h, k) if k % 3 == 0 else None
+                struct.pack("<QQ", k, k * 50_000_000) + jpeg_frame(w, h, k) if k % 2 == 0 else None
             )
             for ws in list(self._clients):
                 try:

@@ -50,8 +50,14 @@ SETS = [
     "safety.camera_timeout_s=10",
     "safety.stale_frame_s=10",
     "safety.progress_timeout_s=60",
+    # nor is the tick's wake-up under test here: the clock sleeps to 0.1 ms before each
+    # deadline and spins the rest, instead of up to 2 ms (a fifth of a core at 100 Hz)
+    "timing.spin_max_us=100",
     # the drawn path is short (8 mm): "at its end" within 3 mm, as the test asks of it too
     "servo.arrival_tolerance_mm=3",
+    # 10 frames a second to the page instead of 20: no test here is about the frame rate,
+    # and each frame is a JPEG encoded by the server and decoded and drawn by Chromium
+    "run.console_frame_hz=10",
 ]
 LONG_S = 90.0  # upper bound of any wait on the live loop (a loaded machine), never a pause
 
