@@ -20,6 +20,7 @@ import numpy as np
 from firmware_host import session
 from firmware_host.runlog import STATE_NAMES
 from sim_hal.faults import FaultyCamera, FaultyCoils, inject
+from tests.firmware_host.small_frames import SMALL_FRAMES
 from tracker import PoseEstimator
 
 CONFIG = "configs/sim.toml"
@@ -37,15 +38,6 @@ WIDE = [
     "safety.lost_timeout_s=1.0",
     "safety.tick_hard_limit_ms=1000",
     "safety.max_miss_streak=1000",
-]
-
-# The watchdog is not about frames: a quarter of the pixels (the same 10 px/mm, the dish
-# centre at the image centre) renders and tracks ~3x cheaper, on either clock.
-SMALL_FRAMES = [
-    "sim.camera.width_px=640",
-    "sim.camera.height_px=512",
-    "camera_map.u0_px=320",
-    "camera_map.v0_px=256",
 ]
 
 # kind -> (FaultyCamera kind, its keyword arguments, config overrides, words in the reason)
@@ -113,6 +105,7 @@ class FaultRun:
 
 def run_with_fault(out: Path, monkeypatch, kind: str, *, realtime: bool) -> FaultRun:
     cam_kind, kw, sets, _ = FAULTS[kind]
+    # the watchdog is not about frames: small ones, on either clock
     cfg = session.resolve_config(
         CONFIG, ["run.duration_s=3.0", *SMALL_FRAMES, *WIDE, *sets], realtime=realtime
     )

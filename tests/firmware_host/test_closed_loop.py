@@ -9,18 +9,12 @@ import pytest
 
 from firmware_host import session
 from firmware_host.session import execute, resolve_config
+from tests.firmware_host.small_frames import SMALL_FRAMES
 
 CONFIG = "configs/sim.toml"
 
 
-# The frames' size does not matter to a test of the determinism of the loop: a quarter of
-# the pixels (the same 10 px/mm, the dish centre at the image centre) renders 4x faster.
-SMALL_FRAMES = [
-    "sim.camera.width_px=640",
-    "sim.camera.height_px=512",
-    "camera_map.u0_px=320",
-    "camera_map.v0_px=256",
-]
+# The frames' size does not matter to a test of the determinism of the loop: SMALL_FRAMES.
 
 
 @pytest.fixture(scope="module")

@@ -14,6 +14,10 @@ from firmware_host.safety import State
 from firmware_host.ticklog import IDX, PHASE_NAMES, STATE_NAMES, TICK_COLUMNS
 from servo.path_files import load_csv_path
 from tests.firmware_host.loop_rig import ListSink, Script, make_rig, run
+from tests.firmware_host.small_frames import SMALL_FRAMES
+
+# The operator's commands are not about the frames' size: every run here on SMALL_FRAMES
+# (the same 10 px/mm; the clicks and boxes are in that image's pixels)
 
 GPA = 20.0  # configs/sim.toml: gauss per amp on every axis
 ST = {n: float(i) for i, n in enumerate(STATE_NAMES)}
@@ -34,7 +38,9 @@ def currents(result, i: int) -> np.ndarray:
 
 def console_run(tmp_path, script: Script, seconds: float = 3.0, **kw):
     sink = ListSink()
-    rig = make_rig(tmp_path, [f"run.duration_s={seconds}"], commands=script, sink=sink, **kw)
+    rig = make_rig(
+        tmp_path, [f"run.duration_s={seconds}", *SMALL_FRAMES], commands=script, sink=sink, **kw
+    )
     return rig, run(rig), sink
 
 
@@ -168,7 +174,7 @@ def _body_box(rig, seq: int) -> tuple[float, float, float, float]:
 def test_select_box_after_a_failed_acquisition_then_start_follows_the_path(tmp_path):
     script = Script({21: cmd(2, Kind.START)})
     sink = ListSink()
-    rig = make_rig(tmp_path, ["run.duration_s=4"], commands=script, sink=sink)
+    rig = make_rig(tmp_path, ["run.duration_s=4", *SMALL_FRAMES], commands=script, sink=sink)
     rig.loop.acquire = lambda image: None  # the whole-frame search finds nothing
 
     def select_at_20(n):  # the operator drags a box on the frame the console shows
@@ -200,7 +206,7 @@ def test_set_path_with_points_follows_them_to_the_end(tmp_path):
     )
     script = Script({0: cmd(1, Kind.SET_PATH, points_mm=pts), 1: cmd(2, Kind.START)})
     sink = ListSink()
-    rig = make_rig(tmp_path, ["run.duration_s=10"], commands=script, sink=sink)
+    rig = make_rig(tmp_path, ["run.duration_s=10", *SMALL_FRAMES], commands=script, sink=sink)
     script.every = lambda n: cmd(99, Kind.STOP) if rig.loop.tick.done else None
     result = run(rig)
     assert script.ack_of(1).ok and "path_1.csv" in script.ack_of(1).message
@@ -220,7 +226,7 @@ def test_select_point_grows_a_box_around_the_click_and_tracks_from_there(
     tmp_path, tracker_has_init_at_point
 ):
     script = Script({11: cmd(2, Kind.START), 150: cmd(3, Kind.STOP)})
-    rig = make_rig(tmp_path, ["run.duration_s=3"], commands=script)
+    rig = make_rig(tmp_path, ["run.duration_s=3", *SMALL_FRAMES], commands=script)
     rig.loop.acquire = lambda image: None
     tracker = rig.loop.tick.tracker
     clicks = []
@@ -257,7 +263,12 @@ def test_a_done_path_waits_at_zero_field_without_a_no_progress_trip(tmp_path):
     script = Script({0: cmd(1, Kind.SET_PATH, points_mm=pts), 1: cmd(2, Kind.START)})
     rig = make_rig(
         tmp_path,
-        ["run.duration_s=6", "safety.progress_timeout_s=0.5", "sim.disturbance.drift_mm_s=0.4"],
+        [
+            "run.duration_s=6",
+            "safety.progress_timeout_s=0.5",
+            "sim.disturbance.drift_mm_s=0.4",
+            *SMALL_FRAMES,
+        ],
         commands=script,
     )
     result = run(rig)

@@ -45,7 +45,6 @@ from tests.firmware_host.fault_runs import (
     CONFIG,
     FAULTS,
     RUNNING,
-    SMALL_FRAMES,
     WIDE,
     expected_safe_row,
     first_safe_row,
@@ -60,6 +59,7 @@ from tests.firmware_host.machine_watch import (
     loop_and_probe_cpus,
     monotonic_offset_ns,
 )
+from tests.firmware_host.small_frames import SMALL_FRAMES
 
 ROOT = Path(__file__).resolve().parents[2]
 DURATION_S = 20.0
