@@ -14,11 +14,30 @@ the one of comparing every segment, bit for bit.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numpy as np
 
 GRID = 64  # cells per side over the path's box and a margin
 _BLOCK = 256  # points (or cell centres) per block of the all-segment comparison
+_KEPT = 8  # indexes kept by for_path (a few paths: a sweep's, a console's, a test worker's)
+_INDEXES: OrderedDict[tuple[bytes, bool], PathDistance] = OrderedDict()
+
+
+def for_path(path) -> PathDistance:
+    """PathDistance(path), built once per process for the same points: the index costs
+    ~0.3-0.5 s of CPU for path O (4096 cells against every segment), and a run's summary,
+    its figures and the next run of a sweep on the same path all ask for it. The index is
+    never changed after it is built. Not RT-safe (indexes on a miss)."""
+    key = (np.asarray(path.points_mm, dtype=np.float64).tobytes(), bool(path.closed))
+    pd = _INDEXES.get(key)
+    if pd is None:
+        pd = _INDEXES[key] = PathDistance(path)
+        while len(_INDEXES) > _KEPT:
+            _INDEXES.popitem(last=False)
+    else:
+        _INDEXES.move_to_end(key)
+    return pd
 
 
 class PathDistance:

@@ -34,7 +34,7 @@ from collections.abc import Callable, Iterator
 import numpy as np
 
 from firmware_host.approach import Approach
-from firmware_host.path_distance import PathDistance
+from firmware_host.path_distance import for_path
 from firmware_host.quantiles import lerp, order_statistics, ranks_for
 from firmware_host.ticklog import (
     IDX,
@@ -68,7 +68,7 @@ def _wrap_deg(a: np.ndarray) -> np.ndarray:
 
 def path_distances(path, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
     """path.distance_to for every point (firmware_host.path_distance; the same numbers)."""
-    return PathDistance(path)(x_mm, y_mm)
+    return for_path(path)(x_mm, y_mm)
 
 
 class _Sum:
@@ -151,7 +151,7 @@ class RunAccumulator:
 
     def __init__(self, path, arrival_tolerance_mm: float = ARRIVAL_TOLERANCE_MM) -> None:
         self.path = path
-        self._dist = PathDistance(path) if path is not None else None  # indexed before the run
+        self._dist = for_path(path) if path is not None else None  # indexed before the run
         self.n = 0
         self.truth_seen = False
         # the estimate stands in for the truth until (unless) the truth is seen

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from firmware_host.path_distance import PathDistance
+from firmware_host.path_distance import for_path
 from firmware_host.plots.common import (
     TURN,
     Every,
@@ -34,7 +34,7 @@ def errors_figure(ticks, path, info: RunInfo) -> Figure:
     ts = time_s(t, info.rate_hz)
     phase = t.col("phase")
     x, y, which = position(t)
-    disp = PathDistance(path)(x, y)
+    disp = for_path(path)(x, y)
     hd, h_which = heading_deg(t)
     herr = wrap_deg(t.col("ref_heading_deg") - hd)
 

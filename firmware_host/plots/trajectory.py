@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from firmware_host.path_distance import PathDistance
+from firmware_host.path_distance import for_path
 from firmware_host.plots.common import TURN, Every, RunInfo, new_figure, position
 
 LETTER_STROKE_MM = 3.0  # the target letter's stroke: about the swimmer's body width
@@ -146,7 +146,7 @@ def _turns(t: Every, info: RunInfo) -> tuple[int, float]:
 
 def _error_panel(ax, t, path, corners, x, y, ex, ey, which, traj_pt_per_mm) -> None:
     s = t.col("s_mm")
-    dist = PathDistance(path)
+    dist = for_path(path)
     # the estimate's tick-to-tick noise under the true error, which is what the summary judges
     lines = [(dist(ex, ey), "#7f9fe0", 0.7, 2, "estimated")]
     if which == "true":
