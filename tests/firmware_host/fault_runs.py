@@ -105,9 +105,12 @@ class FaultRun:
 
 def run_with_fault(out: Path, monkeypatch, kind: str, *, realtime: bool) -> FaultRun:
     cam_kind, kw, sets, _ = FAULTS[kind]
-    # the watchdog is not about frames: small ones, on either clock
+    # the watchdog is not about frames: small ones, on either clock; nor about the wake-up:
+    # on the real clock the clock spins at most 0.1 ms before a deadline instead of up to
+    # 2 ms (a fifth of a core at 100 Hz; a late start is no miss unless the tick then overruns)
+    spin = ["timing.spin_max_us=100"] if realtime else []
     cfg = session.resolve_config(
-        CONFIG, ["run.duration_s=3.0", *SMALL_FRAMES, *WIDE, *sets], realtime=realtime
+        CONFIG, ["run.duration_s=3.0", *SMALL_FRAMES, *WIDE, *spin, *sets], realtime=realtime
     )
     made: dict[str, object] = {}
     real_build = _BUILD_DEVICES
