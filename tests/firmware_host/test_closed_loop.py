@@ -9,18 +9,12 @@ import pytest
 
 from firmware_host import session
 from firmware_host.session import execute, resolve_config
+from tests.firmware_host.small_frames import SMALL_FRAMES
 
 CONFIG = "configs/sim.toml"
 
 
-# The frames' size does not matter to a test of the determinism of the loop: a quarter of
-# the pixels (the same 10 px/mm, the dish centre at the image centre) renders 4x faster.
-SMALL_FRAMES = [
-    "sim.camera.width_px=640",
-    "sim.camera.height_px=512",
-    "camera_map.u0_px=320",
-    "camera_map.v0_px=256",
-]
+# The frames' size does not matter to a test of the determinism of the loop: SMALL_FRAMES.
 
 
 @pytest.fixture(scope="module")
@@ -108,12 +102,13 @@ def test_summary_has_every_figure_the_issue_names(runs):
 
 def test_same_config_and_seed_give_byte_identical_tick_logs(tmp_path, monkeypatch):
     monkeypatch.setattr(session.plots, "write_all", lambda *a, **k: None)  # not under test
-    cfg = resolve_config(CONFIG, ["run.duration_s=4.0", *SMALL_FRAMES])
+    # 2 s: past start-up and into the path, every stage and the noise draws in each tick
+    cfg = resolve_config(CONFIG, ["run.duration_s=2.0", *SMALL_FRAMES])
     _, a, _ = execute(cfg, "N", tmp_path / "a")
     _, b, _ = execute(cfg, "N", tmp_path / "b")
     ta, tb = (a / "ticks.csv").read_bytes(), (b / "ticks.csv").read_bytes()
-    assert len(ta.splitlines()) == 401
+    assert len(ta.splitlines()) == 201
     assert ta == tb
-    other = resolve_config(CONFIG, ["run.duration_s=4.0", "sim.seed=2", *SMALL_FRAMES])
+    other = resolve_config(CONFIG, ["run.duration_s=2.0", "sim.seed=2", *SMALL_FRAMES])
     _, c, _ = execute(other, "N", tmp_path / "c")
     assert (c / "ticks.csv").read_bytes() != ta

@@ -59,6 +59,7 @@ from tests.firmware_host.machine_watch import (
     loop_and_probe_cpus,
     monotonic_offset_ns,
 )
+from tests.firmware_host.small_frames import SMALL_FRAMES
 
 ROOT = Path(__file__).resolve().parents[2]
 DURATION_S = 20.0
@@ -87,7 +88,9 @@ class RtRun:
 def rt_run(tmp_path_factory):
     """One run of DURATION_S, never redone, with the machine probe beside it."""
     loop_cpu, probe_cpus = loop_and_probe_cpus()
+    # no figures: no test here reads them (their ~1.5 s of CPU after the run is the plots')
     sets = [f"run.duration_s={DURATION_S}", *WIDE, f"timing.cpu_affinity={loop_cpu}"]
+    sets.append("run.plots=false")
     cfg = session.resolve_config(CONFIG, sets, realtime=True)
     made = {}
     real_build = session.build_devices
@@ -271,7 +274,7 @@ def test_sigint_zeroes_the_coils_flushes_the_log_and_exits_non_zero(tmp_path):
             dev.coils = FaultyCoils(dev.coils, trig)
             return dev
         session.build_devices = with_signal
-        wide = [a for w in {WIDE!r} for a in ("--set", w)]
+        wide = [a for w in {[*SMALL_FRAMES, *WIDE]!r} for a in ("--set", w)]
         sys.exit(cli.main(["run", "--config", "{CONFIG}", "--path", "O", "--realtime",
                            "--duration", "20", "--out", "{tmp_path}", *wide]))
         """
