@@ -21,13 +21,14 @@ from servo.speed_model import SpeedModel
 class FieldLaw:
     """Speed -> (B, f) with limits and slew; state: the last B and f sent."""
 
-    __slots__ = ("p", "model", "_f_top", "_b", "_f")
+    __slots__ = ("p", "model", "_f_top", "_range", "_b", "_f")
 
     def __init__(self, params: ServoParams, model: SpeedModel) -> None:
         self.p = params
         self.model = model
         # the speed rises with f only below f_n: never schedule past it
         self._f_top = min(params.f_max_hz, model.natural_freq_hz * (1.0 - 1e-9))
+        self._range = self._speed_range()  # fixed by the parameters: computed once
         self.reset()
 
     def reset(self) -> None:
@@ -44,7 +45,10 @@ class FieldLaw:
         return self._f
 
     def speed_range(self) -> tuple[float, float]:
-        """(lowest, highest) model speed the law can command while following, mm/s."""
+        """(lowest, highest) model speed the law can command while following, mm/s. RT-safe."""
+        return self._range
+
+    def _speed_range(self) -> tuple[float, float]:
         p, m = self.p, self.model
         if not p.f_schedule:
             return m.speed_mm_s(p.b_min_gauss, p.f_hz), m.speed_mm_s(p.b_max_gauss, p.f_hz)

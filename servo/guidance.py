@@ -27,8 +27,7 @@ from servo.pid import PID
 
 def cross_track_mm(path: Path, s_mm: float, x_mm: float, y_mm: float) -> float:
     """Signed offset (mm) of (x, y) from the path's tangent line at s. RT-safe."""
-    qx, qy = path.point_at(s_mm)
-    g = path.tangent_rad_at(s_mm)
+    qx, qy, g = path.pose_at(s_mm)
     # e = (p - q) . n,  n = (-sin gamma, cos gamma)
     return -(x_mm - qx) * math.sin(g) + (y_mm - qy) * math.cos(g)
 

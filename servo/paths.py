@@ -13,11 +13,18 @@ jumps across a self-crossing figure or across a closed loop's seam.
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 
 import numpy as np
 
 _MIN_SEGMENT_MM = 1e-9
 _DEFAULT_CORNER_RAD = math.radians(45.0)
+# closest_in: a window of at most _SCALAR_MAX segments is searched in scalar Python, in blocks
+# of _BLOCK segments between anchor vertices (below); a longer one with numpy over all of it
+_BLOCK = 16
+_SCALAR_MAX = 128
+# slack on the blocks' lower bound for rounding (the coordinates' errors are ~1e-13 mm)
+_BOUND_SLACK_MM = 1e-6
 
 
 def _wrap(a_rad: float) -> float:
@@ -64,7 +71,21 @@ class Path:
         self._s1 = self._s0 + seg_len
         self._heading = np.arctan2(d[:, 1], d[:, 0])
         self._length = float(self._s1[-1])
-        self._n_seg = len(seg_len)
+        self._n_seg = n_seg = len(seg_len)
+        # The same numbers as Python floats for the per-tick scalar lookups: a list item costs
+        # a fifth of a numpy scalar, bisect a tenth of searchsorted on one value.
+        self._s0_l: list[float] = self._s0.tolist()
+        self._s1_l: list[float] = self._s1.tolist()
+        self._len_l: list[float] = seg_len.tolist()
+        self._ax_l: list[float] = self._ax.tolist()
+        self._ay_l: list[float] = self._ay.tolist()
+        self._ux_l: list[float] = self._ux.tolist()
+        self._uy_l: list[float] = self._uy.tolist()
+        self._heading_l: list[float] = self._heading.tolist()
+        # anchors of the scalar search: (x, y, s) of every _BLOCK-th vertex and of the end
+        idx = [*range(0, n_seg, _BLOCK), n_seg]
+        s_vertex = [*self._s0_l, self._length]
+        self._anchors = [(float(ends[i, 0]), float(ends[i, 1]), s_vertex[i]) for i in idx]
 
     # -- geometry ----------------------------------------------------------------------------
 
@@ -84,19 +105,28 @@ class Path:
             s_mm = s_mm % self._length
         else:
             s_mm = min(max(s_mm, 0.0), self._length)
-        i = int(np.searchsorted(self._s0, s_mm, side="right")) - 1
+        i = bisect_right(self._s0_l, s_mm) - 1  # = searchsorted(s0, s, "right") - 1
         i = min(max(i, 0), self._n_seg - 1)
-        return i, min(s_mm - float(self._s0[i]), float(self._len[i]))
+        return i, min(s_mm - self._s0_l[i], self._len_l[i])
 
     def point_at(self, s_mm: float) -> tuple[float, float]:
         """The point (x_mm, y_mm) at arc length s. RT-safe."""
         i, t = self._segment(s_mm)
-        return (float(self._ax[i] + t * self._ux[i]), float(self._ay[i] + t * self._uy[i]))
+        return (self._ax_l[i] + t * self._ux_l[i], self._ay_l[i] + t * self._uy_l[i])
 
     def tangent_rad_at(self, s_mm: float) -> float:
         """Direction of travel at arc length s (at a vertex: the outgoing segment). RT-safe."""
-        i, _ = self._segment(s_mm)
-        return float(self._heading[i])
+        return self._heading_l[self._segment(s_mm)[0]]
+
+    def pose_at(self, s_mm: float) -> tuple[float, float, float]:
+        """(x_mm, y_mm, tangent_rad) at arc length s: point_at and tangent_rad_at in one
+        lookup. RT-safe."""
+        i, t = self._segment(s_mm)
+        return (
+            self._ax_l[i] + t * self._ux_l[i],
+            self._ay_l[i] + t * self._uy_l[i],
+            self._heading_l[i],
+        )
 
     def start_pose(self) -> tuple[float, float, float]:
         """(x_mm, y_mm, heading_rad) at the start of the path."""
@@ -139,11 +169,63 @@ class Path:
     # -- closest point -----------------------------------------------------------------------
 
     def _closest_span(self, x: float, y: float, lo: float, hi: float) -> tuple[float, float]:
-        """Closest point with s in [lo, hi] within [0, L]: (s, squared distance). RT-safe."""
-        i0 = int(np.searchsorted(self._s1, lo, side="left"))
-        i1 = int(np.searchsorted(self._s0, hi, side="right"))
-        i0 = min(i0, self._n_seg - 1)
-        i1 = max(i1, i0 + 1)
+        """Closest point with s in [lo, hi] within [0, L]: (s, squared distance). RT-safe.
+
+        Every segment that reaches into the window is compared (ties: the lowest s); the
+        scalar search skips a block only when no point of it can be as close (exact)."""
+        i0 = min(bisect_left(self._s1_l, lo), self._n_seg - 1)  # searchsorted(s1, lo, "left")
+        i1 = max(bisect_right(self._s0_l, hi), i0 + 1)  # searchsorted(s0, hi, "right")
+        if i1 - i0 > _SCALAR_MAX:
+            return self._span_numpy(x, y, lo, hi, i0, i1)
+        # Blocks of _BLOCK segments between anchor vertices a and b (arc lengths s_a < s_b):
+        # a chord is never longer than its arc, so a point at s in [s_a, s_b] is at least
+        # d_a - (s - s_a) and d_b - (s_b - s) from p, hence at least (d_a + d_b - (s_b - s_a))/2.
+        # The block with the lowest bound is searched first; any other whose bound exceeds
+        # the best distance so far cannot hold the closest point.
+        b0, b1 = i0 // _BLOCK, (i1 - 1) // _BLOCK + 1
+        anc = self._anchors[b0 : b1 + 1]
+        d = [math.hypot(x - ax, y - ay) for ax, ay, _ in anc]
+        bounds = [0.5 * (d[k] + d[k + 1] - (anc[k + 1][2] - anc[k][2])) for k in range(b1 - b0)]
+        first = bounds.index(min(bounds))
+        j0 = (b0 + first) * _BLOCK
+        best = self._span_scalar(x, y, lo, hi, max(i0, j0), min(i1, j0 + _BLOCK))
+        for k, bound in enumerate(bounds):
+            if k == first or bound > math.sqrt(best[0]) + _BOUND_SLACK_MM:
+                continue
+            j0 = (b0 + k) * _BLOCK
+            r = self._span_scalar(x, y, lo, hi, max(i0, j0), min(i1, j0 + _BLOCK))
+            if r[0] < best[0] or (r[0] == best[0] and r[1] < best[1]):  # argmin: the first
+                best = r
+        return best[1], best[0]
+
+    def _span_scalar(
+        self, x: float, y: float, lo: float, hi: float, j0: int, j1: int
+    ) -> tuple[float, float]:
+        """(squared distance, s) of the closest point on segments j0..j1-1 within [lo, hi]:
+        _span_numpy's arithmetic, one segment at a time (the same floats). RT-safe."""
+        best_d2, best_s = math.inf, math.nan
+        s0l, lnl = self._s0_l, self._len_l
+        axl, ayl, uxl, uyl = self._ax_l, self._ay_l, self._ux_l, self._uy_l
+        for j in range(j0, j1):
+            s0, ax, ay, ux, uy = s0l[j], axl[j], ayl[j], uxl[j], uyl[j]
+            t = (x - ax) * ux + (y - ay) * uy
+            t_lo = lo - s0
+            t_lo = t_lo if t_lo > 0.0 else 0.0
+            t_hi = hi - s0
+            t_hi = t_hi if t_hi < lnl[j] else lnl[j]
+            t = t if t > t_lo else t_lo
+            t = t if t < t_hi else t_hi
+            dx = x - (ax + t * ux)
+            dy = y - (ay + t * uy)
+            d2 = dx * dx + dy * dy
+            if d2 < best_d2:
+                best_d2, best_s = d2, s0 + t
+        return best_d2, best_s
+
+    def _span_numpy(
+        self, x: float, y: float, lo: float, hi: float, i0: int, i1: int
+    ) -> tuple[float, float]:
+        """_closest_span over segments i0..i1-1, vectorized (a long window). RT-safe."""
         s0 = self._s0[i0:i1]
         ux, uy = self._ux[i0:i1], self._uy[i0:i1]
         ax, ay = self._ax[i0:i1], self._ay[i0:i1]

@@ -98,6 +98,8 @@ class SpeedProfile:
             v[i] = min(v[i], math.sqrt(v[i - 1] * v[i - 1] + two_a_ds))
         self._v = v
         self._v.setflags(write=False)
+        self._v_l: list[float] = v.tolist()  # speed_at's scalar lookups (a list: no numpy scalar)
+        self._i_max = len(v) - 2
 
     @property
     def grid_mm(self) -> np.ndarray:
@@ -111,9 +113,10 @@ class SpeedProfile:
         """v_ref at arc length s (clamped to the path; a closed path does not wrap: its
         profile restarts at the seam only once per lap). RT-safe."""
         x = min(max(s_mm, 0.0), self.length_mm) / self._ds
-        i = min(int(x), len(self._v) - 2)
+        i = min(int(x), self._i_max)
         t = x - i
-        return float(self._v[i] + t * (self._v[i + 1] - self._v[i]))
+        v = self._v_l
+        return v[i] + t * (v[i + 1] - v[i])
 
     def travel_time_s(self) -> float:
         """Time to run the whole profile: the integral of ds / v(s)."""

@@ -175,3 +175,39 @@ def test_path_points_are_read_only():
     o = make_path("O")
     with pytest.raises(ValueError):
         o.points_mm[0, 0] = 1.0
+
+
+def _span_everywhere(p: Path, x: float, y: float, lo: float, hi: float) -> tuple[float, float]:
+    """The closest point comparing every segment of the window (the vectorized search)."""
+    n = len(p._s0)
+    i0 = min(int(np.searchsorted(p._s1, lo, side="left")), n - 1)
+    i1 = max(int(np.searchsorted(p._s0, hi, side="right")), i0 + 1)
+    return p._span_numpy(x, y, lo, hi, i0, i1)
+
+
+@pytest.mark.parametrize("name", ["O", "figure8", "N", "square"])
+def test_block_search_finds_the_same_closest_point_as_comparing_every_segment(name):
+    # the per-tick search skips blocks of segments by a distance bound; it must never skip
+    # the closest point, whatever the point's distance from the path and the window's size
+    p = make_path(name)
+    rng = np.random.default_rng(7)
+    anchors = [a[2] for a in p._anchors]  # where one block of segments meets the next
+    for k in range(400):
+        # half the points beside a block's edge, where the nearest block is the hard call
+        s = rng.uniform(0.0, p.length_mm) if k % 2 else rng.choice(anchors) + rng.normal(0, 0.2)
+        x, y = p.point_at(s)
+        sd = rng.choice([0.01, 0.3, 3.0, 30.0])
+        x, y = x + rng.normal(0.0, sd), y + rng.normal(0.0, sd)
+        w = rng.choice([0.2, 5.0, 20.0])
+        lo = max(0.0, s - w * rng.uniform())
+        hi = min(p.length_mm, s + w * rng.uniform())
+        assert p._closest_span(x, y, lo, hi) == _span_everywhere(p, x, y, lo, hi)
+
+
+def test_block_search_breaks_a_tie_at_the_lowest_arc_length():
+    # the centre of the circle is 20 mm from every vertex: the first one in the window wins
+    o = make_path("O")
+    lo, hi = 10.0, 14.0
+    s, d2 = o._closest_span(0.0, 0.0, lo, hi)
+    assert (s, d2) == _span_everywhere(o, 0.0, 0.0, lo, hi)
+    assert lo <= s <= hi and math.sqrt(d2) == pytest.approx(20.0, abs=1e-3)
