@@ -38,10 +38,41 @@ _NAN = math.nan
 _COMMAND = tuple(
     IDX[c] for c in ("b_gauss", "f_hz", "direction_deg", "i_x_amp", "i_y_amp", "i_z_amp")
 )
-_I = IDX  # short: rec[_I["b_gauss"]]
+_RUNNING = State.RUNNING
 
 # What the control stage does while RUNNING (the operator switches it; "path" otherwise).
 PATH, MANUAL, HOLD = "path", "manual", "hold"
+_PHASE_HOLD, _PHASE_MANUAL = _PHASE[HOLD], _PHASE[MANUAL]
+
+# The record's fields as plain ints, looked up once (a dict lookup per write costs more than
+# the write): rec[_B] = ...
+(_TICK, _T_NS, _STATE_I, _FRAME_SEQ, _FRAME_T_NS) = (
+    IDX[c] for c in ("tick", "t_ns", "state", "frame_seq", "frame_t_ns")
+)
+(_MEAS_X, _MEAS_Y, _MEAS_H, _SCORE, _LOST, _BOX_U, _BOX_V, _BOX_W, _BOX_H) = (
+    IDX[c] for c in ("meas_x_mm", "meas_y_mm", "meas_heading_deg", "track_score", "lost",
+                     "box_u_px", "box_v_px", "box_w_px", "box_h_px")
+)  # fmt: skip
+(_EST_X, _EST_Y, _EST_H) = (IDX[c] for c in ("est_x_mm", "est_y_mm", "est_heading_deg"))
+(_REF_X, _REF_Y, _REF_H, _S, _CROSS, _HERR, _PHASE_I) = (
+    IDX[c] for c in ("ref_x_mm", "ref_y_mm", "ref_heading_deg", "s_mm", "cross_track_mm",
+                     "heading_err_deg", "phase")
+)  # fmt: skip
+(_B, _F, _DIR, _IX, _IY, _IZ, _SX, _SY, _SZ) = (
+    IDX[c] for c in ("b_gauss", "f_hz", "direction_deg", "i_x_amp", "i_y_amp", "i_z_amp",
+                     "sense_x_amp", "sense_y_amp", "sense_z_amp")
+)  # fmt: skip
+(_TRUE_X, _TRUE_Y, _TRUE_H, _FTRUE_X, _FTRUE_Y) = (
+    IDX[c] for c in ("true_x_mm", "true_y_mm", "true_heading_deg", "frame_true_x_mm",
+                     "frame_true_y_mm")
+)  # fmt: skip
+(_CAMERA_US, _TRACK_US, _ESTIMATE_US, _CONTROL_US, _ACTUATE_US, _TICK_US, _CPU_US) = (
+    IDX[c] for c in ("camera_us", "track_us", "estimate_us", "control_us", "actuate_us",
+                     "tick_us", "tick_cpu_us")
+)  # fmt: skip
+(_LATENCY_US, _PAGE_FAULTS, _CTX_SWITCHES) = (
+    IDX[c] for c in ("latency_us", "page_faults", "ctx_switches")
+)
 
 
 def track_frame(tracker, est, camera_map, frame: Frame) -> tuple[object, Measurement]:
@@ -114,6 +145,7 @@ class Tick:
         self.frame_t_ns: int | None = None  # the newest frame the estimator has seen
         self.tick_frame_t_ns: int | None = None  # this tick's new frame, if any
         self.last_frame: Frame | None = None  # the newest frame read (operator, console)
+        self._s_mm = _NAN  # this tick's progress along the path (the watchdog's), NaN: none
 
     # ---- the tick -----------------------------------------------------------------------------
     def step(self, deadline_ns: int) -> np.ndarray:
@@ -126,9 +158,10 @@ class Tick:
         cpu0 = time.thread_time_ns()
         t0 = pc()
         t1 = t2 = t3 = t4 = -1
-        rec[_I["tick"]] = self.records.n - 1
-        rec[_I["t_ns"]] = deadline_ns
+        rec[_TICK] = self.records.n - 1
+        rec[_T_NS] = deadline_ns
         self.tick_frame_t_ns = None
+        self._s_mm = _NAN
         stage = "camera"
         fault = None
         wrote = False
@@ -145,7 +178,7 @@ class Tick:
             cmd = self._control(deadline_ns, pose, rec)
             t4 = pc()
             stage = "actuate"
-            fault = fault or self._check(deadline_ns, meas, pose, rec)
+            fault = fault or self._check(deadline_ns, meas, pose)
             if fault is None:
                 stage = "coil write"
                 wrote = self._actuate(deadline_ns, cmd, rec)
@@ -158,15 +191,23 @@ class Tick:
         cpu5 = time.thread_time_ns()
         ru5 = resource.getrusage(resource.RUSAGE_THREAD)
         self._log_truth(rec)
-        rec[_I["camera_us"]] = (t1 - t0) / 1e3 if t1 >= 0 else _NAN
-        rec[_I["track_us"]] = (t2 - t1) / 1e3 if t2 >= 0 else _NAN
-        rec[_I["estimate_us"]] = (t3 - t2) / 1e3 if t3 >= 0 else _NAN
-        rec[_I["control_us"]] = (t4 - t3) / 1e3 if t4 >= 0 else _NAN
-        rec[_I["actuate_us"]] = (t5 - t4) / 1e3 if t4 >= 0 else _NAN
-        rec[_I["tick_us"]] = (t5 - t0) / 1e3
-        rec[_I["tick_cpu_us"]] = (cpu5 - cpu0) / 1e3
-        rec[_I["page_faults"]] = ru5.ru_minflt - ru0.ru_minflt + ru5.ru_majflt - ru0.ru_majflt
-        rec[_I["ctx_switches"]] = ru5.ru_nvcsw - ru0.ru_nvcsw + ru5.ru_nivcsw - ru0.ru_nivcsw
+        if t4 >= 0:  # every stage ran (their ends are set in order)
+            rec[_CAMERA_US] = (t1 - t0) / 1e3
+            rec[_TRACK_US] = (t2 - t1) / 1e3
+            rec[_ESTIMATE_US] = (t3 - t2) / 1e3
+            rec[_CONTROL_US] = (t4 - t3) / 1e3
+            rec[_ACTUATE_US] = (t5 - t4) / 1e3
+        else:  # an exception cut the tick short: the stages that ended (the rest stay NaN)
+            if t1 >= 0:
+                rec[_CAMERA_US] = (t1 - t0) / 1e3
+            if t2 >= 0:
+                rec[_TRACK_US] = (t2 - t1) / 1e3
+            if t3 >= 0:
+                rec[_ESTIMATE_US] = (t3 - t2) / 1e3
+        rec[_TICK_US] = (t5 - t0) / 1e3
+        rec[_CPU_US] = (cpu5 - cpu0) / 1e3
+        rec[_PAGE_FAULTS] = ru5.ru_minflt - ru0.ru_minflt + ru5.ru_majflt - ru0.ru_majflt
+        rec[_CTX_SWITCHES] = ru5.ru_nvcsw - ru0.ru_nvcsw + ru5.ru_nivcsw - ru0.ru_nivcsw
         return rec
 
     # ---- the stages ---------------------------------------------------------------------------
@@ -176,22 +217,22 @@ class Tick:
         if frame is None:
             return fault, None
         self.last_frame = frame
-        rec[_I["frame_seq"]] = frame.seq
-        rec[_I["frame_t_ns"]] = frame.t_ns
+        rec[_FRAME_SEQ] = frame.seq
+        rec[_FRAME_T_NS] = frame.t_ns
         if fault is not None:
             return fault, None
         self.frame_t_ns = self.tick_frame_t_ns = frame.t_ns
         if not self.targeted:  # nothing to track until the operator selects the swimmer
             return None, None
         r, meas = track_frame(self.tracker, self.est, self.cam_map, frame)
-        rec[_I["meas_x_mm"]] = meas.x_mm
-        rec[_I["meas_y_mm"]] = meas.y_mm
+        rec[_MEAS_X] = meas.x_mm
+        rec[_MEAS_Y] = meas.y_mm
         h = meas.heading_rad
-        rec[_I["meas_heading_deg"]] = _NAN if h is None else h * _DEG
-        rec[_I["track_score"]] = r.score
-        rec[_I["lost"]] = 1.0 if r.lost else 0.0
+        rec[_MEAS_H] = _NAN if h is None else h * _DEG
+        rec[_SCORE] = r.score
+        rec[_LOST] = 1.0 if r.lost else 0.0
         # the tracker's box (x, y, w, h) px, for the console's live view (NaN: no box)
-        rec[_I["box_u_px"]], rec[_I["box_v_px"]], rec[_I["box_w_px"]], rec[_I["box_h_px"]] = r.bbox
+        rec[_BOX_U], rec[_BOX_V], rec[_BOX_W], rec[_BOX_H] = r.bbox
         return None, meas
 
     def _estimate(self, deadline_ns: int, meas: Measurement | None, rec: np.ndarray):
@@ -201,9 +242,9 @@ class Tick:
             self.est.update(meas)
         # Latency compensation: control the pose at the moment the new field takes effect.
         pose = self.est.predict_ahead(deadline_ns + self.delay_ns)
-        rec[_I["est_x_mm"]] = pose.x_mm
-        rec[_I["est_y_mm"]] = pose.y_mm
-        rec[_I["est_heading_deg"]] = pose.heading_rad * _DEG
+        rec[_EST_X] = pose.x_mm
+        rec[_EST_Y] = pose.y_mm
+        rec[_EST_H] = pose.heading_rad * _DEG
         return pose
 
     def _control(self, deadline_ns: int, pose: Pose | None, rec: np.ndarray):
@@ -211,41 +252,43 @@ class Tick:
         or the path ended and the run stops)."""
         dt_s = (deadline_ns - self.prev_deadline_ns) * 1e-9  # > period after a skip
         self.prev_deadline_ns = deadline_ns
-        if self.safety.state is not State.RUNNING:
-            rec[_I["phase"]] = _PHASE[HOLD]
+        if self.safety.state is not _RUNNING:
+            rec[_PHASE_I] = _PHASE_HOLD
             return None
-        if self.mode == MANUAL:
-            rec[_I["phase"]] = _PHASE[MANUAL]
+        mode = self.mode
+        if mode == MANUAL:
+            rec[_PHASE_I] = _PHASE_MANUAL
             return self.manual if self.manual is not None else self._zero_field()
-        if self.mode == HOLD:
-            rec[_I["phase"]] = _PHASE[HOLD]
+        if mode == HOLD:
+            rec[_PHASE_I] = _PHASE_HOLD
             return self._zero_field()
         out = self.servo.step(pose, dt_s)
-        rec[_I["ref_x_mm"]] = out.x_d_mm
-        rec[_I["ref_y_mm"]] = out.y_d_mm
-        rec[_I["ref_heading_deg"]] = out.theta_d_rad * _DEG
-        rec[_I["s_mm"]] = out.s_mm
-        rec[_I["cross_track_mm"]] = out.cross_track_mm
-        rec[_I["heading_err_deg"]] = out.heading_error_rad * _DEG
-        rec[_I["phase"]] = _PHASE.get(out.phase, 0)
+        rec[_REF_X] = out.x_d_mm
+        rec[_REF_Y] = out.y_d_mm
+        rec[_REF_H] = out.theta_d_rad * _DEG
+        rec[_S] = self._s_mm = out.s_mm
+        rec[_CROSS] = out.cross_track_mm
+        rec[_HERR] = out.heading_error_rad * _DEG
+        rec[_PHASE_I] = _PHASE.get(out.phase, 0)
         if out.done:
             self.done = True
             return None if self.stop_at_end else self._zero_field()
         return out.cmd
 
-    def _check(self, deadline_ns: int, meas, pose: Pose | None, rec: np.ndarray) -> str | None:
+    def _check(self, deadline_ns: int, meas, pose: Pose | None) -> str | None:
         """The watchdog on what the stages computed; only what drives the coils is judged."""
-        lost = self.wd.tracking(deadline_ns, meas) if self.targeted else None
-        driving = self.safety.state is State.RUNNING and self.mode != HOLD
+        wd = self.wd
+        lost = wd.tracking(deadline_ns, meas) if self.targeted else None
+        running = self.safety.state is _RUNNING
         fault = None
-        if driving:
-            fault = lost or self.wd.pose(pose)
+        if running and self.mode != HOLD:  # driving the coils
+            fault = lost or wd.pose(pose)
             # progress is judged while a path is being followed; a console run whose path is
             # done waits at B = 0 for the next one, and a drifting swimmer is no fault then
             if fault is None and self.mode == PATH and not self.done:
-                fault = self.wd.progress(deadline_ns, rec[_I["s_mm"]])
-        if fault is None and self.safety.state is State.RUNNING:  # ARMED / SAFE: at zero
-            fault = self.wd.running_time(self.clock.now_ns() - deadline_ns)
+                fault = wd.progress(deadline_ns, self._s_mm)
+        if fault is None and running:  # ARMED / SAFE: at zero
+            fault = wd.running_time(self.clock.now_ns() - deadline_ns)
         return fault
 
     def _actuate(self, deadline_ns: int, cmd: FieldCommand | None, rec: np.ndarray) -> bool:
@@ -260,11 +303,11 @@ class Tick:
         # the command takes effect at t_apply, or at once if written after it
         if self.frame_t_ns is not None:
             t_effect = max(t_apply, self.clock.now_ns())
-            rec[_I["latency_us"]] = (t_effect - self.frame_t_ns) / 1e3
-        rec[_I["b_gauss"]] = cmd.b_gauss
-        rec[_I["f_hz"]] = cmd.f_hz
-        rec[_I["direction_deg"]] = cmd.direction_rad * _DEG
-        rec[_I["i_x_amp"]], rec[_I["i_y_amp"]], rec[_I["i_z_amp"]] = currents.amp_a
+            rec[_LATENCY_US] = (t_effect - self.frame_t_ns) / 1e3
+        rec[_B] = cmd.b_gauss
+        rec[_F] = cmd.f_hz
+        rec[_DIR] = cmd.direction_rad * _DEG
+        rec[_IX], rec[_IY], rec[_IZ] = currents.amp_a
         return True
 
     def _read_sense(self, rec: np.ndarray) -> None:
@@ -272,7 +315,7 @@ class Tick:
             return
         amp = self._sense()  # what the coils carry now
         if amp is not None:
-            rec[_I["sense_x_amp"]], rec[_I["sense_y_amp"]], rec[_I["sense_z_amp"]] = amp
+            rec[_SX], rec[_SY], rec[_SZ] = amp
 
     # ---- the end of the tick ------------------------------------------------------------------
     def _end(self, rec: np.ndarray, fault: str | None, wrote: bool) -> None:
@@ -291,28 +334,29 @@ class Tick:
             # timeout later. A cut-short file raised in its read, so it tripped SAFE above.
             self.stop_reason = f"replay ended after {self._finite.frames_delivered} frames"
             self.safety.stop(self.stop_reason)
-        if not wrote or self.safety.state is not State.RUNNING:
+        state = self.safety.state
+        if not wrote or state is not _RUNNING:
             zero_command(rec)
-        rec[_I["state"]] = _STATE[self.safety.state.value]
+        rec[_STATE_I] = _STATE[state.value]
 
     def trip(self, rec: np.ndarray, reason: str) -> None:
         """A fault found after the tick (hard limit, miss streak): SAFE, and this tick's
         record says so. Never raises."""
         self.safety.trip(reason)
         zero_command(rec)
-        rec[_I["state"]] = _STATE[self.safety.state.value]
+        rec[_STATE_I] = _STATE[self.safety.state.value]
 
     def _log_truth(self, rec: np.ndarray) -> None:
         """Scoring only: never fed back, but a failure here is a fault like any other."""
         try:
             if self._truth is not None:
                 tr = self._truth()
-                rec[_I["true_x_mm"]] = tr.x_mm
-                rec[_I["true_y_mm"]] = tr.y_mm
-                rec[_I["true_heading_deg"]] = tr.heading_rad * _DEG
-            seq = rec[_I["frame_seq"]]
+                rec[_TRUE_X] = tr.x_mm
+                rec[_TRUE_Y] = tr.y_mm
+                rec[_TRUE_H] = tr.heading_rad * _DEG
+            seq = rec[_FRAME_SEQ]
             if self._frame_truth is not None and not math.isnan(seq):
-                rec[_I["frame_true_x_mm"]], rec[_I["frame_true_y_mm"]] = self._frame_truth(int(seq))
+                rec[_FTRUE_X], rec[_FTRUE_Y] = self._frame_truth(int(seq))
         except Exception as e:
             self.trip(rec, f"exception in truth logging: {type(e).__name__}: {e}")
 

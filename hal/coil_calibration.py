@@ -58,10 +58,14 @@ class CoilCalibration:
         bx = b * math.cos(cmd.direction_rad)
         by = b * math.sin(cmd.direction_rad)
         ax, ay, az = abs(bx) / cx, abs(by) / cy, b / cz
-        scale = 1.0
-        for a, lim in zip((ax, ay, az), self.i_max_amp, strict=True):
-            if a > lim:
-                scale = min(scale, lim / a)
+        lx, ly, lz = self.i_max_amp
+        scale = 1.0  # the smallest lim / a over the axes above their limit (unrolled: per tick)
+        if ax > lx:
+            scale = min(scale, lx / ax)
+        if ay > ly:
+            scale = min(scale, ly / ay)
+        if az > lz:
+            scale = min(scale, lz / az)
         return SinusoidSet(
             cmd.f_hz,
             (ax * scale, ay * scale, az * scale),

@@ -54,6 +54,18 @@ class CurrentLimits:
         f = s.f_hz
         if not (math.isfinite(f) and 0.0 <= f <= self.f_max_hz):
             raise CurrentLimitError(f"f_hz = {f!r} outside [0, {self.f_max_hz}] Hz")
+        (ax, ay, az), (lx, ly, lz), (px, py, pz) = s.amp_a, self.i_max_amp, s.phase_rad
+        # every tick's case, decided without a loop: each amplitude in [0, its limit] (False
+        # for NaN; a limit is finite) and each phase finite
+        if (
+            0.0 <= ax <= lx
+            and 0.0 <= ay <= ly
+            and 0.0 <= az <= lz
+            and math.isfinite(px)
+            and math.isfinite(py)
+            and math.isfinite(pz)
+        ):
+            return s
         clipped = False
         amps = list(s.amp_a)
         for k in range(3):

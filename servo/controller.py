@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 from hal.messages import FieldCommand, Pose, wrap_angle
 from servo.field_law import FieldLaw
-from servo.guidance import LineOfSight, cross_track_mm
+from servo.guidance import LineOfSight, cross_track_and_tangent
 from servo.paths import Path
 from servo.pid import PID
 from servo.servo_params import ServoParams
@@ -214,8 +214,8 @@ class PathFollower:
 
         if self._phase == TURN and corner is not None:
             # 1, 3. turning in place: theta_d on the outgoing line, the reference waits
-            e_cross = cross_track_mm(p, corner, x, y)
-            theta_d = self._los.heading_rad(p.tangent_rad_at(corner), e_cross, dt_s, False)
+            e_cross, gamma = cross_track_and_tangent(p, corner, x, y)
+            theta_d = self._los.heading_rad(gamma, e_cross, dt_s, False)
             e_h = wrap_angle(theta_d - th)
             w = pose.turn_rate_rad_s
             still = abs(e_h) < prm.turn_done_rad and abs(w) < prm.turn_settle_rate_rad_s
@@ -236,8 +236,8 @@ class PathFollower:
         # 1. a turn starts when the swimmer comes within corner_lead of the next corner
         if corner is not None and s >= corner - prm.corner_lead_mm:
             self._start_turn(corner)
-            e_cross = cross_track_mm(p, corner, x, y)
-            theta_d = self._los.heading_rad(p.tangent_rad_at(corner), e_cross, dt_s, False)
+            e_cross, gamma = cross_track_and_tangent(p, corner, x, y)
+            theta_d = self._los.heading_rad(gamma, e_cross, dt_s, False)
             return self._turn_command(theta_d, th, wrap_angle(theta_d - th), e_cross, corner, dt_s)
 
         # 6. arrival
@@ -248,8 +248,8 @@ class PathFollower:
             return self._output(FieldCommand.zero())
 
         # 3. desired heading: integral line of sight
-        e_cross = cross_track_mm(p, s, x, y)
-        theta_d = self._los.heading_rad(p.tangent_rad_at(s), e_cross, dt_s)
+        e_cross, gamma = cross_track_and_tangent(p, s, x, y)
+        theta_d = self._los.heading_rad(gamma, e_cross, dt_s)
 
         # 4. speed -> field
         if self._fixed:

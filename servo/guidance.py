@@ -27,9 +27,16 @@ from servo.pid import PID
 
 def cross_track_mm(path: Path, s_mm: float, x_mm: float, y_mm: float) -> float:
     """Signed offset (mm) of (x, y) from the path's tangent line at s. RT-safe."""
+    return cross_track_and_tangent(path, s_mm, x_mm, y_mm)[0]
+
+
+def cross_track_and_tangent(
+    path: Path, s_mm: float, x_mm: float, y_mm: float
+) -> tuple[float, float]:
+    """(cross-track error mm, tangent gamma rad) at s: one lookup of the path. RT-safe."""
     qx, qy, g = path.pose_at(s_mm)
     # e = (p - q) . n,  n = (-sin gamma, cos gamma)
-    return -(x_mm - qx) * math.sin(g) + (y_mm - qy) * math.cos(g)
+    return -(x_mm - qx) * math.sin(g) + (y_mm - qy) * math.cos(g), g
 
 
 def los_heading_rad(tangent_rad: float, cross_track_mm: float, lookahead_mm: float) -> float:
