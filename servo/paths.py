@@ -82,6 +82,9 @@ class Path:
         self._ux_l: list[float] = self._ux.tolist()
         self._uy_l: list[float] = self._uy.tolist()
         self._heading_l: list[float] = self._heading.tolist()
+        # per segment (s0, ax, ay, ux, uy, length), the scalar search's one lookup a segment
+        cols = (self._s0_l, self._ax_l, self._ay_l, self._ux_l, self._uy_l, self._len_l)
+        self._segs = list(zip(*cols, strict=True))
         # anchors of the scalar search: (x, y, s) of every _BLOCK-th vertex and of the end
         idx = [*range(0, n_seg, _BLOCK), n_seg]
         s_vertex = [*self._s0_l, self._length]
@@ -204,15 +207,12 @@ class Path:
         """(squared distance, s) of the closest point on segments j0..j1-1 within [lo, hi]:
         _span_numpy's arithmetic, one segment at a time (the same floats). RT-safe."""
         best_d2, best_s = math.inf, math.nan
-        s0l, lnl = self._s0_l, self._len_l
-        axl, ayl, uxl, uyl = self._ax_l, self._ay_l, self._ux_l, self._uy_l
-        for j in range(j0, j1):
-            s0, ax, ay, ux, uy = s0l[j], axl[j], ayl[j], uxl[j], uyl[j]
+        for s0, ax, ay, ux, uy, ln in self._segs[j0:j1]:
             t = (x - ax) * ux + (y - ay) * uy
             t_lo = lo - s0
             t_lo = t_lo if t_lo > 0.0 else 0.0
             t_hi = hi - s0
-            t_hi = t_hi if t_hi < lnl[j] else lnl[j]
+            t_hi = t_hi if t_hi < ln else ln
             t = t if t > t_lo else t_lo
             t = t if t < t_hi else t_hi
             dx = x - (ax + t * ux)
