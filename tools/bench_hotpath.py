@@ -2,7 +2,7 @@
 inside against outside the loop's conditions.
 
     python -m tools.bench_hotpath [--config configs/sim.toml] [--steps 5000] [--frames 150]
-        [--rounds 3] [--only estimator,tracker] [--out DIR]
+        [--rounds 3] [--only estimator,tracker,stages] [--ab REF] [--out DIR]
 
 estimator   one predict + correct 10 ms later, on the loop's PoseEstimator (tracker.kalman's
             scalar pairs) against the same filter on filterpy (tracker.estimator_reference),
@@ -32,6 +32,9 @@ tracker     the frames and Kalman priors of a real run of the loop (configs/sim.
             before each update that bench_tracker does.
             Conditions are interleaved round by round (A B C ... A B C ...) so that a change
             in the machine's load hits all of them alike.
+stages      the loop's own stages (estimate, control, actuate) and the tick's bookkeeping,
+            CPU time per tick inside the loop on the virtual clock (tools.bench_stages;
+            --ab REF: the same rounds on commit REF, interleaved)
 
 Every figure is a median and a p99 of the wall clock and of the thread's CPU time (the
 machine is shared: CPU time leaves out the time another process held the core); the load
@@ -331,7 +334,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=5000, help="estimator updates")
     ap.add_argument("--frames", type=int, default=150, help="tracker frames per condition")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the conditions")
-    ap.add_argument("--only", default="estimator,tracker")
+    ap.add_argument("--only", default="estimator,tracker", help="any of estimator,tracker,stages")
+    ap.add_argument("--ab", metavar="REF", help="stages: also measure commit REF, interleaved")
+    ap.add_argument("--ticks", type=int, default=1200, help="stages: ticks per round")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", help="write bench_hotpath.json here")
     a = ap.parse_args(argv)
@@ -344,6 +349,11 @@ def main(argv: list[str] | None = None) -> int:
     if "tracker" in parts:
         out["tracker"] = bench_tracker(a.config, a.frames, a.rounds)
         _print("tracker: MSFTM.update on the loop's own frames and priors", out["tracker"])
+    if "stages" in parts:
+        from tools import bench_stages
+
+        out["stages"] = bench_stages.run(a.config, "O", a.ticks, a.rounds, a.ab)
+        bench_stages.print_table(out["stages"])
     load1 = os.getloadavg()
     out["load_avg"] = {"start": [round(x, 2) for x in load0], "end": [round(x, 2) for x in load1]}
     print(f"\nload average {out['load_avg']['start']} -> {out['load_avg']['end']} "

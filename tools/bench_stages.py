@@ -113,6 +113,41 @@ def _stats(v: list[float]) -> dict[str, float]:
     return {"n": int(a.size), "p50_us": round(float(p50), 2), "p99_us": round(float(p99), 2)}
 
 
+def run(config_path: str, path_name: str, ticks: int, rounds: int, ab: str | None) -> dict:
+    """Interleaved rounds of this tree (and of commit `ab`): per-stage p50 / p99, load."""
+    load0 = os.getloadavg()
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = {"this tree": _ROOT}
+        if ab:
+            trees = {ab: _unpack(ab, Path(tmp)), **trees}
+        samples: dict[str, dict[str, list[float]]] = {k: {} for k in trees}
+        for _ in range(rounds):
+            for name, tree in trees.items():
+                for k, v in _child(tree, config_path, path_name, ticks).items():
+                    samples[name].setdefault(k, []).extend(v)
+    load1 = os.getloadavg()
+    out: dict[str, object] = {
+        name: {k: _stats(v) for k, v in cols.items()} for name, cols in samples.items()
+    }
+    out["load_avg"] = {"start": [round(x, 2) for x in load0], "end": [round(x, 2) for x in load1]}
+    out["rounds"], out["ticks"], out["path"] = rounds, ticks, path_name
+    return out
+
+
+def print_table(out: dict) -> None:
+    names = [k for k in out if k not in ("load_avg", "rounds", "ticks", "path")]
+    print(f"\nCPU time per tick (us), {out['rounds']} rounds x {out['ticks']} ticks, "
+          f"path {out['path']}")  # fmt: skip
+    print(f"{'':16s}" + "".join(f"{n:>22s}" for n in names))
+    print(f"{'':16s}" + "".join(f"{'p50':>11s}{'p99':>11s}" for _ in names))
+    for k in ("estimate_us", "control_us", "actuate_us", "bookkeeping_us", *STAGE_COLUMNS[:2],
+              "tick_us"):  # fmt: skip
+        cells = "".join(f"{out[n][k]['p50_us']:11.1f}{out[n][k]['p99_us']:11.1f}" for n in names)
+        print(f"{k:16s}{cells}")
+    print(f"load average {out['load_avg']['start']} -> {out['load_avg']['end']} "
+          f"({os.cpu_count()} CPUs, shared machine)")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m tools.bench_stages", description=__doc__.split("\n")[0]
@@ -124,31 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ab", metavar="REF", help="also measure this commit, interleaved")
     ap.add_argument("--out", help="write bench_stages.json here")
     a = ap.parse_args(argv)
-    load0 = os.getloadavg()
-    with tempfile.TemporaryDirectory() as tmp:
-        trees = {"this tree": _ROOT}
-        if a.ab:
-            trees = {a.ab: _unpack(a.ab, Path(tmp)), **trees}
-        samples: dict[str, dict[str, list[float]]] = {k: {} for k in trees}
-        for _ in range(a.rounds):
-            for name, tree in trees.items():
-                for k, v in _child(tree, a.config, a.path, a.ticks).items():
-                    samples[name].setdefault(k, []).extend(v)
-    load1 = os.getloadavg()
-    out: dict[str, object] = {
-        name: {k: _stats(v) for k, v in cols.items()} for name, cols in samples.items()
-    }
-    names = list(trees)
-    print(f"CPU time per tick (us), {a.rounds} rounds x {a.ticks} ticks, path {a.path}")
-    print(f"{'':16s}" + "".join(f"{n:>22s}" for n in names))
-    print(f"{'':16s}" + "".join(f"{'p50':>11s}{'p99':>11s}" for _ in names))
-    for k in ("estimate_us", "control_us", "actuate_us", "bookkeeping_us", *STAGE_COLUMNS[:2],
-              "tick_us"):  # fmt: skip
-        cells = "".join(f"{out[n][k]['p50_us']:11.1f}{out[n][k]['p99_us']:11.1f}" for n in names)
-        print(f"{k:16s}{cells}")
-    out["load_avg"] = {"start": [round(x, 2) for x in load0], "end": [round(x, 2) for x in load1]}
-    print(f"load average {out['load_avg']['start']} -> {out['load_avg']['end']} "
-          f"({os.cpu_count()} CPUs, shared machine)")  # fmt: skip
+    out = run(a.config, a.path, a.ticks, a.rounds, a.ab)
+    print_table(out)
     if a.out:
         d = Path(a.out)
         d.mkdir(parents=True, exist_ok=True)
