@@ -118,6 +118,9 @@ def test_an_exception_in_a_stage_is_safe_and_zero_in_that_ticks_own_record():
     assert tick.safety.reason == "exception in control: RuntimeError: servo diverged"
     assert all(rec[IDX[c]] == 0.0 for c in ("b_gauss", "i_x_amp", "i_y_amp", "i_z_amp"))
     assert len(coils.writes) == 1 and coils.calls[-1] == "safe"
+    # the stages that ended are timed; the one that raised and those after it are not
+    assert all(np.isfinite(rec[IDX[f"{s}_us"]]) for s in ("camera", "track", "estimate", "tick"))
+    assert np.isnan(rec[IDX["control_us"]]) and np.isnan(rec[IDX["actuate_us"]])
 
 
 def test_a_dead_man_driver_is_petted_once_per_tick(tmp_path):
