@@ -83,20 +83,18 @@ class LineOfSight:
         """The low-passed cross-track error (0 before the first step)."""
         return 0.0 if self._e_f is None else self._e_f
 
-    def _filter(self, e: float, dt_s: float) -> float:
-        if self._e_f is None:
-            self._e_f = e
-        else:
-            # first-order low pass: e_f += dt / (tau + dt) * (e - e_f)
-            self._e_f += dt_s / (self.tau_s + dt_s) * (e - self._e_f)
-        return self._e_f
-
     def heading_rad(
         self, tangent_rad: float, cross_track_mm: float, dt_s: float, integrate: bool = True
     ) -> float:
         """Desired heading for this step (updates the filter, and the integral unless
         integrate is False). RT-safe."""
-        e_f = self._filter(cross_track_mm, dt_s)
+        e_f = self._e_f
+        if e_f is None:
+            e_f = cross_track_mm
+        else:
+            # first-order low pass: e_f += dt / (tau + dt) * (e - e_f)
+            e_f += dt_s / (self.tau_s + dt_s) * (cross_track_mm - e_f)
+        self._e_f = e_f
         integrate = integrate and abs(e_f) < self.lookahead_mm
         e_eff = self._pi.update(e_f, dt_s, integrate=integrate)
         return los_heading_rad(tangent_rad, e_eff, self.lookahead_mm)

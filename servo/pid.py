@@ -120,9 +120,9 @@ class PID:
         integrate:     False freezes the integral for this step (caller's conditional
                        integration, e.g. during a manoeuvre the integral must not learn).
         """
-        if not (dt_s > 0.0 and math.isfinite(dt_s)):
+        if not 0.0 < dt_s < math.inf:  # False for NaN too
             raise ValueError(f"PID dt_s = {dt_s!r} must be finite and > 0")
-        if not math.isfinite(error):
+        if not -math.inf < error < math.inf:
             raise ValueError(f"PID error = {error!r} must be finite")
         lo, hi = self._out_min, self._out_max
 
@@ -144,7 +144,9 @@ class PID:
         if integrate:
             # I = I + ki e dt, kept inside +-integral_limit
             inc = self.ki * error * dt_s
-            i_try = _clamp(i_new + inc, -self.integral_limit, self.integral_limit)
+            lim = self.integral_limit
+            i_try = i_new + inc
+            i_try = -lim if i_try < -lim else lim if i_try > lim else i_try  # _clamp, inline
             u_free = p_term + i_try + d_term
             # Conditional integration: do not integrate further into a saturated output.
             if not ((u_free > hi and inc > 0.0) or (u_free < lo and inc < 0.0)):
@@ -152,7 +154,7 @@ class PID:
         self._integral = i_new
 
         u_free = p_term + i_new + d_term
-        u = _clamp(u_free, lo, hi)
+        u = lo if u_free < lo else hi if u_free > hi else u_free  # _clamp, inline
         self._saturated = u != u_free
         self._last_output = u
         return u
