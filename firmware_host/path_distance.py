@@ -18,7 +18,10 @@ import math
 import numpy as np
 
 GRID = 64  # cells per side over the path's box and a margin
-_BLOCK = 256  # points (or cell centres) per block of the all-segment comparison
+_BLOCK = 256  # points per block of the all-segment comparison
+# cell centres per block when the grid is built: a block's (cells x segments) temporaries stay
+# within the CPU's cache (256 cells of a 720-segment circle made 1.5 MB each, 3x slower)
+_BUILD_BLOCK = 32
 
 
 class PathDistance:
@@ -45,23 +48,39 @@ class PathDistance:
         g = (np.arange(GRID) + 0.5) * self._cell
         cx, cy = np.meshgrid(self._x0 + g, self._y0 + g, indexing="ij")
         cx, cy = cx.ravel(), cy.ravel()
-        lists = []
-        for i in range(0, len(cx), _BLOCK):
-            dc = np.sqrt(self._d2_all(cx[i : i + _BLOCK], cy[i : i + _BLOCK]))
+        counts, flats = [], []
+        for i in range(0, len(cx), _BUILD_BLOCK):
+            dc = np.sqrt(self._d2_all(cx[i : i + _BUILD_BLOCK], cy[i : i + _BUILD_BLOCK]))
             near = dc <= dc.min(axis=1, keepdims=True) + 2 * h
-            lists += [np.flatnonzero(row) for row in near]
-        self._count = np.array([len(a) for a in lists], dtype=np.int64)
+            rows, segs = np.nonzero(near)  # row by row, each row's segments ascending
+            counts.append(np.bincount(rows, minlength=len(near)))
+            flats.append(segs)
+        self._count = np.concatenate(counts).astype(np.int64)
         self._start = np.concatenate([[0], np.cumsum(self._count)[:-1]])
-        self._flat = np.concatenate(lists)
+        self._flat = np.concatenate(flats)
 
     def _d2_all(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Squared distance of each point to every segment (k x segments)."""
         x, y = x[:, None], y[:, None]
-        t = (x - self._ax) * self._ux + (y - self._ay) * self._uy
-        t = np.minimum(np.maximum(t, self._t_lo), self._t_hi)
-        dx = x - (self._ax + t * self._ux)
-        dy = y - (self._ay + t * self._uy)
-        return dx * dx + dy * dy
+        # t = (x - ax) ux + (y - ay) uy, clipped; d2 = (x - (ax + t ux))^2 + (y - ...)^2:
+        # the same operations in the same order, in place (fewer block-sized temporaries)
+        t = x - self._ax
+        t *= self._ux
+        dy = y - self._ay
+        dy *= self._uy
+        t += dy
+        np.maximum(t, self._t_lo, out=t)
+        np.minimum(t, self._t_hi, out=t)
+        dx = t * self._ux
+        dx += self._ax
+        np.subtract(x, dx, out=dx)
+        np.multiply(t, self._uy, out=dy)
+        dy += self._ay
+        np.subtract(y, dy, out=dy)
+        dx *= dx
+        dy *= dy
+        dx += dy
+        return dx
 
     def __call__(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
         x = np.asarray(x_mm, dtype=np.float64).ravel()
