@@ -10,7 +10,8 @@ time.perf_counter_ns; here that name, in firmware_host.tick only, reads time.thr
 instead, so the record's stage columns are the loop thread's CPU time in each stage (a busy
 machine takes wall time from a stage, not CPU time). Around each Tick.step the bench reads
 the thread's CPU time too: bookkeeping = the whole step - the stages' span (t0..t5), i.e. the
-record (new_record), rusage, the clocks and truth logging.
+record (new_record), rusage, the clocks and truth logging. Garbage collection is frozen and
+off during a round, as the real-clock loop has it (timing.gc_freeze).
 
 --ab REF runs the same rounds on `git archive REF` (unpacked into a temporary directory,
 imported first on sys.path), interleaved with this tree's (A B A B ...) so a change in the
@@ -22,8 +23,10 @@ Figures, not checks: the tests never time anything.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
+import resource
 import subprocess
 import sys
 import tarfile
@@ -37,6 +40,7 @@ import numpy as np
 _ROOT = Path(__file__).resolve().parents[1]
 _SKIP = 50  # start-up ticks left out
 STAGE_COLUMNS = ("camera_us", "track_us", "estimate_us", "control_us", "actuate_us", "tick_us")
+_CTX = "preempted"  # involuntary context switches of the loop thread during the step
 
 
 def measure(config_path: str, path_name: str, ticks: int) -> dict[str, list[float]]:
@@ -58,25 +62,38 @@ def measure(config_path: str, path_name: str, ticks: int) -> dict[str, list[floa
     start = path.start_pose()
     devices = session.build_devices(cfg, start)
     step_cpu: list[int] = []
+    preempted: list[int] = []  # the OS took the CPU away in the step (caches cold after)
     with tempfile.TemporaryDirectory() as tmp:
         log = RunLog(Path(tmp), devices.clock.now_ns)
         follower = PathFollower(cfg.servo, path, SpeedModel.from_params(cfg.servo.model))
         loop = session.make_loop(cfg, devices, follower, log)
         inner = loop.tick.step
         tt = time.thread_time_ns
+        ru, who = resource.getrusage, resource.RUSAGE_THREAD
 
         def step(deadline_ns: int):
+            n0 = ru(who).ru_nivcsw
             c0 = tt()
             rec = inner(deadline_ns)
             step_cpu.append(tt() - c0)
+            preempted.append(ru(who).ru_nivcsw - n0)
             return rec
 
         loop.tick.step = step
-        res = loop.run(heading_hint_rad=start[2])
+        # gc as on the real clock (firmware_host.realtime.GcPolicy): collected and frozen
+        # before the run, automatic collection off, so none lands in a stage at random
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            res = loop.run(heading_hint_rad=start[2])
+        finally:
+            gc.enable()
         out = {c: np.array(res.timing.col(c), dtype=float) for c in STAGE_COLUMNS}
         log.close()
     n = min(len(step_cpu), len(out["tick_us"]))
     out["bookkeeping_us"] = np.asarray(step_cpu[:n], dtype=float) / 1e3 - out["tick_us"][:n]
+    out[_CTX] = np.asarray(preempted[:n], dtype=float)
     return {k: [float(x) for x in v[_SKIP:n]] for k, v in out.items()}
 
 
@@ -104,7 +121,7 @@ def _child(tree: Path, config_path: str, path_name: str, ticks: int) -> dict[str
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def _stats(v: list[float]) -> dict[str, float]:
+def _stats(v) -> dict[str, float]:
     a = np.asarray(v, dtype=float)
     a = a[np.isfinite(a)]
     if a.size == 0:
@@ -126,24 +143,40 @@ def run(config_path: str, path_name: str, ticks: int, rounds: int, ab: str | Non
                 for k, v in _child(tree, config_path, path_name, ticks).items():
                     samples[name].setdefault(k, []).extend(v)
     load1 = os.getloadavg()
-    out: dict[str, object] = {
-        name: {k: _stats(v) for k, v in cols.items()} for name, cols in samples.items()
-    }
+    out: dict[str, object] = {}
+    for name, cols in samples.items():
+        # undisturbed: ticks the OS did not preempt the loop thread in (cold caches after)
+        calm = np.asarray(cols.pop(_CTX)) == 0
+        out[name] = {k: _stats(v) for k, v in cols.items()}
+        out[name] |= {f"{k} undisturbed": _stats(np.asarray(v)[calm]) for k, v in cols.items()}
+        out[name]["ticks set aside (preempted)"] = int(np.count_nonzero(~calm))
     out["load_avg"] = {"start": [round(x, 2) for x in load0], "end": [round(x, 2) for x in load1]}
     out["rounds"], out["ticks"], out["path"] = rounds, ticks, path_name
     return out
+
+
+def _cells(st: dict) -> str:
+    if not st["n"]:  # every tick of the rounds set aside
+        return f"{'-':>11s}{'-':>11s}"
+    return f"{st['p50_us']:11.1f}{st['p99_us']:11.1f}"
 
 
 def print_table(out: dict) -> None:
     names = [k for k in out if k not in ("load_avg", "rounds", "ticks", "path")]
     print(f"\nCPU time per tick (us), {out['rounds']} rounds x {out['ticks']} ticks, "
           f"path {out['path']}")  # fmt: skip
-    print(f"{'':16s}" + "".join(f"{n:>22s}" for n in names))
-    print(f"{'':16s}" + "".join(f"{'p50':>11s}{'p99':>11s}" for _ in names))
-    for k in ("estimate_us", "control_us", "actuate_us", "bookkeeping_us", *STAGE_COLUMNS[:2],
-              "tick_us"):  # fmt: skip
-        cells = "".join(f"{out[n][k]['p50_us']:11.1f}{out[n][k]['p99_us']:11.1f}" for n in names)
-        print(f"{k:16s}{cells}")
+    print(f"{'':27s}" + "".join(f"{n:>22s}" for n in names))
+    print(f"{'':27s}" + "".join(f"{'p50':>11s}{'p99':>11s}" for _ in names))
+    shown = ("estimate_us", "control_us", "actuate_us", "bookkeeping_us", *STAGE_COLUMNS[:2],
+             "tick_us")  # fmt: skip
+    for k in (*shown, *(f"{k} undisturbed" for k in shown)):
+        cells = "".join(_cells(out[n][k]) for n in names)
+        print(f"{k:27s}{cells}")
+    aside = [out[n]["ticks set aside (preempted)"] for n in names]
+    print(
+        f"undisturbed: ticks the OS did not preempt; set aside: {aside} of "
+        f"{[out[n]['tick_us']['n'] for n in names]}"
+    )
     print(f"load average {out['load_avg']['start']} -> {out['load_avg']['end']} "
           f"({os.cpu_count()} CPUs, shared machine)")  # fmt: skip
 
