@@ -47,6 +47,10 @@ class CameraCalibration:
                 f"camera_map: lens_k1 = {self.lens_k1} needs lens_f_px > 0 (the focal length "
                 "the distortion is normalised by)"
             )
+        # the rotation's cos and sin, for the per-tick maps (not fields: asdict, == and
+        # repr see the parameters only)
+        object.__setattr__(self, "_cos", math.cos(self.rotation_rad))
+        object.__setattr__(self, "_sin", math.sin(self.rotation_rad))
 
     @property
     def has_lens(self) -> bool:
@@ -76,15 +80,17 @@ class CameraCalibration:
 
     # ---- world <-> image ------------------------------------------------------------------
     def to_px(self, x_mm: float, y_mm: float) -> tuple[float, float]:
-        c, s = math.cos(self.rotation_rad), math.sin(self.rotation_rad)
+        """World mm -> the pixel the camera sees. RT-safe."""
+        c, s = self._cos, self._sin
         k = self.px_per_mm
         u = self.u0_px + k * (c * x_mm - s * y_mm)
         v = self.v0_px + k * (s * x_mm + c * y_mm)
         return self.distort_px(u, v)
 
     def to_mm(self, u_px: float, v_px: float) -> tuple[float, float]:
+        """The pixel the camera sees -> world mm. RT-safe."""
         u_px, v_px = self.undistort_px(u_px, v_px)
-        c, s = math.cos(self.rotation_rad), math.sin(self.rotation_rad)
+        c, s = self._cos, self._sin
         du, dv = (u_px - self.u0_px) / self.px_per_mm, (v_px - self.v0_px) / self.px_per_mm
         return (c * du + s * dv, -s * du + c * dv)
 
