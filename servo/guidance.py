@@ -27,10 +27,16 @@ from servo.pid import PID
 
 def cross_track_mm(path: Path, s_mm: float, x_mm: float, y_mm: float) -> float:
     """Signed offset (mm) of (x, y) from the path's tangent line at s. RT-safe."""
-    qx, qy = path.point_at(s_mm)
-    g = path.tangent_rad_at(s_mm)
+    return cross_track_and_tangent(path, s_mm, x_mm, y_mm)[0]
+
+
+def cross_track_and_tangent(
+    path: Path, s_mm: float, x_mm: float, y_mm: float
+) -> tuple[float, float]:
+    """(cross-track error mm, tangent gamma rad) at s: one lookup of the path. RT-safe."""
+    qx, qy, g = path.pose_at(s_mm)
     # e = (p - q) . n,  n = (-sin gamma, cos gamma)
-    return -(x_mm - qx) * math.sin(g) + (y_mm - qy) * math.cos(g)
+    return -(x_mm - qx) * math.sin(g) + (y_mm - qy) * math.cos(g), g
 
 
 def los_heading_rad(tangent_rad: float, cross_track_mm: float, lookahead_mm: float) -> float:
@@ -77,20 +83,18 @@ class LineOfSight:
         """The low-passed cross-track error (0 before the first step)."""
         return 0.0 if self._e_f is None else self._e_f
 
-    def _filter(self, e: float, dt_s: float) -> float:
-        if self._e_f is None:
-            self._e_f = e
-        else:
-            # first-order low pass: e_f += dt / (tau + dt) * (e - e_f)
-            self._e_f += dt_s / (self.tau_s + dt_s) * (e - self._e_f)
-        return self._e_f
-
     def heading_rad(
         self, tangent_rad: float, cross_track_mm: float, dt_s: float, integrate: bool = True
     ) -> float:
         """Desired heading for this step (updates the filter, and the integral unless
         integrate is False). RT-safe."""
-        e_f = self._filter(cross_track_mm, dt_s)
+        e_f = self._e_f
+        if e_f is None:
+            e_f = cross_track_mm
+        else:
+            # first-order low pass: e_f += dt / (tau + dt) * (e - e_f)
+            e_f += dt_s / (self.tau_s + dt_s) * (cross_track_mm - e_f)
+        self._e_f = e_f
         integrate = integrate and abs(e_f) < self.lookahead_mm
         e_eff = self._pi.update(e_f, dt_s, integrate=integrate)
         return los_heading_rad(tangent_rad, e_eff, self.lookahead_mm)
