@@ -10,7 +10,8 @@ joint is seen shorter as it bends (sin^2 of the field's rotation angle: it bends
 the field is vertical), and the whole body is seen shifted sideways by the wobble
 (wobble_mm * field_scale * sin(angle)). Coverage is computed analytically per pixel (box
 filter along and across the body axis), so edges are anti-aliased and the centroid is exact
-to a small fraction of a pixel. Only a small ROI around the body is touched. With
+to a small fraction of a pixel (sim_hal.body_coverage). Only a small ROI around the body is
+touched. With
 camera.outline_px > 0 the body is transparent (a hydrogel robot): only a rim that wide around
 its outline is drawn, in body_gray, and the water shows through inside.
 
@@ -32,6 +33,7 @@ import cv2
 import numpy as np
 
 from hal.camera_calibration import CameraCalibration
+from sim_hal.body_coverage import BodyPose, blocks_coverage, helix_or_outline_coverage
 from sim_hal.params import SimCameraParams, SwimmerParams
 from sim_hal.scene import build_static_scene
 
@@ -73,20 +75,6 @@ class SceneFeature(Protocol):
         gain: float,
         body_bbox_px: tuple[float, float, float, float],
     ) -> None: ...
-
-
-@dataclass(frozen=True, slots=True)
-class _Pose:
-    cu: float  # body centre, px
-    cv: float
-    c: float  # cos, sin of the body axis in the image
-    s: float
-    hj: float  # joint half length (seen), px
-    ex: float  # half extents of the outline, px
-    ey: float
-    hb: float  # block half length (seen), px; helix: half the capsule's axis segment
-    hw: float  # half width, px
-    band: float  # helix band contrast (fades as the axis turns towards the camera)
 
 
 class SwimmerRenderer:
@@ -156,7 +144,7 @@ class SwimmerRenderer:
         field_scale: float,
         tilt_rad: float = 0.0,
         size_scale: float = 1.0,
-    ) -> _Pose:
+    ) -> BodyPose:
         sw = self.sw
         sp = math.sin(phase_rad)
         w = sw.wobble_mm * field_scale * sp * size_scale
@@ -173,14 +161,14 @@ class SwimmerRenderer:
             hb = (2.0 * self._hb_px + self._hj0_px - self._hw_px) * along
             half_len, hj = hb + hw, 0.0
             ex, ey = abs(c) * hb + hw, abs(s) * hb + hw
-            return _Pose(cu, cv, c, s, hj, ex, ey, hb, hw, abs(math.cos(tilt_rad)))
+            return BodyPose(cu, cv, c, s, hj, ex, ey, hb, hw, abs(math.cos(tilt_rad)))
         bend = min(1.0, abs(field_scale)) * sp * sp
         hj = self._hj0_px * (1.0 - sw.bend_foreshortening * bend) * along
         hb = self._hb_px * along
         half_len = hj + 2.0 * hb
         ex = abs(c) * half_len + abs(s) * hw
         ey = abs(s) * half_len + abs(c) * hw
-        return _Pose(cu, cv, c, s, hj, ex, ey, hb, hw, 0.0)
+        return BodyPose(cu, cv, c, s, hj, ex, ey, hb, hw, 0.0)
 
     def render(
         self,
@@ -216,7 +204,7 @@ class SwimmerRenderer:
         clean = self._background_at(g)
         h_img, w_img = clean.shape
 
-        def pose_at(tau: float) -> _Pose:
+        def pose_at(tau: float) -> BodyPose:
             return self._pose(
                 x_mm + vx_mm_s * tau,
                 y_mm + vy_mm_s * tau,
@@ -318,52 +306,18 @@ class SwimmerRenderer:
         return self._gained
 
     def _body_patch(
-        self, src: np.ndarray, poses: list[_Pose], u0: int, v0: int, u1: int, v1: int, g: float
+        self, src: np.ndarray, poses: list[BodyPose], u0: int, v0: int, u1: int, v1: int, g: float
     ) -> np.ndarray:
         """The body coverage (averaged over the poses) composited on src[v0:v1, u0:u1]: a new
         uint8 patch of that ROI."""
         t_px = self.p.outline_px
         helix = self.p.helix_pitch_mm > 0.0
         if t_px > 0.0 or helix:
-            cov_b, cov_j = self._coverage_each(poses, u0, v0, u1, v1, t_px, helix)
+            pitch = _TWO_PI / (max(self.p.helix_pitch_mm, 1e-3) * self._k)
+            cov_b, cov_j = helix_or_outline_coverage(poses, u0, v0, u1, v1, t_px, helix, pitch)
         else:
-            cov_b, cov_j = _blocks_coverage(poses, u0, v0, u1, v1)
+            cov_b, cov_j = blocks_coverage(poses, u0, v0, u1, v1)
         return self._composite(src, cov_b, cov_j, u0, v0, u1, v1, g, len(poses))
-
-    def _coverage_each(
-        self,
-        poses: list[_Pose],
-        u0: int,
-        v0: int,
-        u1: int,
-        v1: int,
-        t_px: float,
-        helix: bool,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Summed (body, joint) coverage of the helix and outline bodies, pose by pose."""
-        cov_b = np.zeros((v1 - v0, u1 - u0), dtype=np.float32)
-        cov_j = np.zeros_like(cov_b)
-        us = np.arange(u0, u1, dtype=np.float32)[None, :]
-        vs = np.arange(v0, v1, dtype=np.float32)[:, None]
-        pitch = np.float32(_TWO_PI / (max(self.p.helix_pitch_mm, 1e-3) * self._k))
-        for q in poses:
-            hb, hw = q.hb, q.hw
-            if t_px > 0.0:
-                half_len = hb + hw if helix else q.hj + 2.0 * hb
-                cov_b += _outline_coverage(us, vs, q, half_len, hw, t_px)
-                continue
-            du = us - np.float32(q.cu)
-            dv = vs - np.float32(q.cv)
-            a = du * np.float32(q.c) + dv * np.float32(q.s)
-            b = dv * np.float32(q.c) - du * np.float32(q.s)
-            # capsule: distance to the axis segment, anti-aliased over a pixel
-            d = np.hypot(np.maximum(np.abs(a) - np.float32(hb), 0.0), b)
-            cov = np.clip(np.float32(hw + 0.5) - d, 0.0, 1.0)
-            # helical bands along the axis: joint_gray at their crests, body_gray between
-            band = np.float32(0.5 * q.band) * (np.float32(1.0) + np.cos(a * pitch))
-            cov_j += cov * band
-            cov_b += cov * (np.float32(1.0) - band)
-        return cov_b, cov_j
 
     def _composite(
         self,
@@ -389,59 +343,6 @@ class SwimmerRenderer:
         val = region.astype(np.float32) * (np.float32(1.0) - cov_b - cov_j) + body
         np.clip(val + np.float32(0.5), 0.0, 255.0, out=val)
         return val.astype(np.uint8)
-
-
-def _blocks_coverage(
-    poses: list[_Pose], u0: int, v0: int, u1: int, v1: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Summed (block, joint) coverage of the two-block body over the poses, ROI-sized.
-
-    Box-filter coverage in the body frame (a along the axis, b across), all poses at once on
-    a (pose, v, u) stack (one numpy pass per operation instead of one per pose and operation):
-        across:  clip(hw + 1/2 - |b|, 0, 1)
-        joint:   clip(hj + 1/2 - |a|, 0, 1)               (|a| < hj)
-        blocks:  clip(hb + 1/2 - ||a| - (hj + hb)|, 0, 1)  (hj < |a| < hj + 2 hb, both blocks)"""
-    k = np.array(
-        [(q.cu, q.cv, q.c, q.s, q.hj + 0.5, q.hj + q.hb, q.hb + 0.5, q.hw + 0.5) for q in poses],
-        dtype=np.float32,
-    )[:, :, None, None]
-    cu, cv, c, s, hj5, hjb, hb5, hw5 = (k[:, i] for i in range(8))
-    du = np.arange(u0, u1, dtype=np.float32)[None, None, :] - cu  # (pose, 1, u)
-    dv = np.arange(v0, v1, dtype=np.float32)[None, :, None] - cv  # (pose, v, 1)
-    a = du * c + dv * s
-    np.abs(a, out=a)
-    b = dv * c - du * s
-    np.abs(b, out=b)
-    cw = np.subtract(hw5, b, out=b)
-    np.clip(cw, 0.0, 1.0, out=cw)
-    cj = hj5 - a
-    np.clip(cj, 0.0, 1.0, out=cj)
-    a -= hjb
-    np.abs(a, out=a)
-    cb = np.subtract(hb5, a, out=a)
-    np.clip(cb, 0.0, 1.0, out=cb)
-    cb *= cw
-    cj *= cw
-    return cb.sum(axis=0), cj.sum(axis=0)
-
-
-def _outline_coverage(
-    us: np.ndarray, vs: np.ndarray, q: _Pose, half_len: float, half_w: float, t_px: float
-) -> np.ndarray:
-    """Coverage of the rim (t_px wide) of a half_len x half_w rectangle at pose q: the outer
-    rectangle's box-filter coverage less the inner one's (transparent inside)."""
-    du = us - np.float32(q.cu)
-    dv = vs - np.float32(q.cv)
-    a = np.abs(du * np.float32(q.c) + dv * np.float32(q.s))
-    b = np.abs(dv * np.float32(q.c) - du * np.float32(q.s))
-
-    def cov(hl: float, hw: float) -> np.ndarray:
-        if hl <= 0.0 or hw <= 0.0:
-            return np.zeros_like(a)
-        ca = np.clip(np.float32(hl + 0.5) - a, 0.0, 1.0)
-        return ca * np.clip(np.float32(hw + 0.5) - b, 0.0, 1.0)
-
-    return cov(half_len, half_w) - cov(half_len - t_px, half_w - t_px)
 
 
 class ColourSwimmerRenderer:
