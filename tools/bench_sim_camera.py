@@ -7,7 +7,9 @@ Runs the reference scenario (SimParams() defaults, a 60 G / 11 Hz field whose di
 loop turns a little every frame, as it writes a command every tick) on the virtual clock; per
 frame it times the physics catch-up (10 sub-steps at 100 fps, one capture snapshot among
 them) and the render (SimCamera.read once the world is current), wall clock and process CPU
-time (OpenCV may run a pass on a second thread), and prints median / p99 / max.
+time (OpenCV may run a pass on a second thread), and prints median / p99 / max. Then it
+times the physics alone in blocks of 100 sub-steps (thread CPU, no render between them: the
+sub-step itself, with warm caches; the per-frame figure is what a loop pays).
 
 --baseline REV loads sim_hal as it was at git revision REV (renamed sim_hal_base, beside
 today's) and times both benches in the same process, frame by frame in alternating order, so
@@ -58,7 +60,10 @@ def load_baseline(rev: str, into: Path) -> ModuleType:
         capture_output=True,
     ).stdout
     with tarfile.open(fileobj=io.BytesIO(tar)) as t:
-        t.extractall(into, filter="data")
+        try:
+            t.extractall(into, filter="data")
+        except TypeError:  # Python < 3.11.4: no extraction filters (git's own archive)
+            t.extractall(into)
     pkg = into / "sim_hal_base"
     (into / "sim_hal").rename(pkg)
     for f in pkg.glob("*.py"):
@@ -92,6 +97,7 @@ class _Subject:
         self.physics_cpu: list[int] = []
         self.render_wall: list[int] = []
         self.render_cpu: list[int] = []
+        self.block_cpu: list[int] = []
         self.last_frame: np.ndarray | None = None
 
     def frame(self, k: int, keep: bool) -> None:
@@ -115,9 +121,18 @@ class _Subject:
             self.render_cpu.append(c2 - c1)
         self.last_frame = frame.image
 
+    def physics_block(self, steps: int) -> None:
+        """steps sub-steps in one go, no render between them (warm caches): thread CPU."""
+        b = self.bench
+        b.clock.advance(steps * (self.period_ns // self.steps))
+        c0 = time.thread_time_ns()
+        b.truth()
+        self.block_cpu.append((time.thread_time_ns() - c0) // steps)
+
     def result(self) -> dict[str, object]:
         per_step = 1e-3 / self.steps  # ns per frame -> us per sub-step
         return {
+            "physics_alone_cpu_us_per_substep": _stats(self.block_cpu, 1e-3),
             "render_ms": _stats(self.render_wall),
             "render_cpu_ms": _stats(self.render_cpu),
             "physics_us_per_substep": _stats(self.physics_wall, per_step),
@@ -137,6 +152,9 @@ def run(frames: int, warmup: int, seed: int, baseline: str | None) -> dict[str, 
             order = subjects if k % 2 == 0 else subjects[::-1]
             for s in order:
                 s.frame(k, keep=k >= warmup)
+        for k in range(max(20, frames // 10)):  # the physics alone, 100 sub-steps a block
+            for s in subjects if k % 2 == 0 else subjects[::-1]:
+                s.physics_block(100)
     finally:
         if tmp is not None:
             tmp.cleanup()
@@ -151,7 +169,12 @@ def run(frames: int, warmup: int, seed: int, baseline: str | None) -> dict[str, 
         a, b = (s.result() for s in subjects)
         out["ratio_today_over_baseline"] = {
             key: a[key]["median"] / b[key]["median"]
-            for key in ("render_ms", "render_cpu_ms", "physics_us_per_substep")
+            for key in (
+                "render_ms",
+                "render_cpu_ms",
+                "physics_us_per_substep",
+                "physics_alone_cpu_us_per_substep",
+            )
         }
     return out
 
@@ -180,6 +203,7 @@ def main(argv: list[str] | None = None) -> int:
             ("render_cpu_ms", "ms"),
             ("physics_us_per_substep", "us"),
             ("physics_cpu_us_per_substep", "us"),
+            ("physics_alone_cpu_us_per_substep", "us"),
         ):
             s = res[key]
             print(
