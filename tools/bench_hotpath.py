@@ -166,7 +166,8 @@ def record_run(config_path: str, frames: int) -> tuple[_Recorder, object, BenchC
         follower = PathFollower(cfg.servo, path, SpeedModel.from_params(cfg.servo.model))
         loop = session.make_loop(cfg, devices, follower, log)
         rec = _Recorder(loop.tracker, frames + 8)
-        loop.tracker = rec
+        # start-up tracks through the loop, the ticks through their Tick: both must record
+        loop.tracker = loop.tick.tracker = rec
         loop.run(heading_hint_rad=start[2])
         log.close()
     return rec, devices, cfg
