@@ -3,7 +3,6 @@ and a final line saying so, for SIGTERM as for Ctrl-C; nothing was driven."""
 
 from __future__ import annotations
 
-import os
 import signal
 
 import pytest
@@ -23,7 +22,9 @@ def test_a_signal_before_the_loop_is_an_operator_stop_said_in_words(
     tmp_path, capsys, monkeypatch, signum, words
 ):
     def build(cfg, start):  # the signal arrives while the bench is being built
-        os.kill(os.getpid(), signum)
+        # raise_signal runs the handler before it returns (os.kill to our own pid may be taken
+        # by another thread and handled a few bytecodes later, after the raise below)
+        signal.raise_signal(signum)
         raise AssertionError("the signal should have ended the run before this")
 
     monkeypatch.setattr(session, "build_devices", build)
