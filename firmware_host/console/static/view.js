@@ -135,6 +135,15 @@ export class LiveView {
       this.drag = null;
       const moved = Math.hypot(ev.clientX - d.sx0, ev.clientY - d.sy0) >= DRAG_MIN_PX;
       if (this.tool === "draw") {
+        // the path ends where the button was let go: moves closer than 4 px to the last kept
+        // point were not kept, so the release point takes the last point's place (or is added)
+        const end = this.toImage(ev);
+        const last = d.points[d.points.length - 1];
+        if (d.points.length >= 2 && Math.hypot(end[0] - last[0], end[1] - last[1]) < 4) {
+          d.points[d.points.length - 1] = end;
+        } else if (end[0] !== last[0] || end[1] !== last[1]) {
+          d.points.push(end);
+        }
         if (moved && d.points.length >= 2) this.cb.onDrawPath(roundPts(d.points));
       } else if (!moved) {
         this.cb.onSelectPoint(round1(d.u0), round1(d.v0));

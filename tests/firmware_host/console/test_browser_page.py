@@ -111,12 +111,17 @@ def test_drawn_path_sent_as_image_points(console, fake):
     console.mouse.down()
     for p in pts[1:]:
         console.mouse.move(*canvas_point(console, *p))
+    # let go 3.5 px further along the arc: closer than the 4 px between kept points, and yet
+    # the path ends there (it once ended at the last kept point, up to 4 px short)
+    end = (200 + 100 * math.cos(3.935), 256 + 100 * math.sin(3.935))
+    console.mouse.move(*canvas_point(console, *end))
     console.mouse.up()
     (cmd,) = wait_sent(fake, console, "SET_PATH")
     assert cmd["name"] == "drawn"
     got = cmd["points_px"]
     assert len(got) >= 10
     assert abs(got[0][0] - pts[0][0]) <= 1.5 and abs(got[0][1] - pts[0][1]) <= 1.5
+    assert abs(got[-1][0] - end[0]) <= 1.5 and abs(got[-1][1] - end[1]) <= 1.5
     for u, v in got:  # every point on the drawn arc (radius 100 px about (200, 256))
         assert abs(math.hypot(u - 200, v - 256) - 100) <= 3
     assert fake.sent("SELECT_POINT") == [] and fake.sent("SELECT_BOX") == []
