@@ -107,6 +107,7 @@ class ConsoleServer:
         self.clients: list[Client] = []  # in order of arrival: the first one controls
         self.pending: deque[Command] = deque()
         self.routes: dict[int, tuple[Client, int, Command]] = {}  # server seq -> origin
+        self._posted_t_ns: dict[int, int] = {}  # server seq -> loop time it went into the slot
         self._seq = 0
         self._next_ack = slot.acks_since(0)[1]  # acks from before we started are not ours
         self._next_rec = 0
@@ -304,8 +305,7 @@ class ConsoleServer:
             else:
                 self.pending.append(cmd)
         self.routes[cmd.seq] = (client, cseq, cmd)
-        if self.pending and self.slot.post(self.pending[0]):  # now, not at the next pump
-            self.pending.popleft()
+        self._post_next()  # now, not at the next pump
 
     async def answer(self, client: Client | None, cseq, ok: bool, message: str, tick: int = -1):
         if client is None:  # the server's own command (RECORD off at record_max_s)
@@ -332,14 +332,22 @@ class ConsoleServer:
 
     async def pump(self) -> None:
         """Commands into the slot (one per loop tick gets through), acks back to the page."""
-        if self.pending and self.slot.post(self.pending[0]):
-            self.pending.popleft()
+        self._post_next()
         acks, self._next_ack = self.slot.acks_since(self._next_ack)
         for a in acks:
             await self.on_ack(a)
 
+    def _post_next(self) -> None:
+        """The first pending command into the slot if the loop took the last one. Its loop time
+        is noted just after the write: every tick that starts from then on sees it (the ack's
+        posted_t_ns; t_ns, the arrival, also counts this process's own delays)."""
+        if self.pending and self.slot.post(self.pending[0]):
+            cmd = self.pending.popleft()
+            self._posted_t_ns[cmd.seq] = time.perf_counter_ns() - self.spec.clock_origin_ns
+
     async def on_ack(self, a: Ack) -> None:
         route = self.routes.pop(a.seq, None)
+        posted_t_ns = self._posted_t_ns.pop(a.seq, -1)
         if route is None:
             return
         client, cseq, cmd = route
@@ -351,7 +359,8 @@ class ConsoleServer:
             message = self.after_record(bool(cmd.args[0]), a)
         if client in self.clients:  # t_ns: its arrival here, on loop time (for latency)
             await _send(client, {"type": "ack", "seq": cseq, "ok": a.ok, "message": message,
-                                 "tick": a.tick, "t_ns": cmd.t_ns})  # fmt: skip
+                                 "tick": a.tick, "t_ns": cmd.t_ns,
+                                 "posted_t_ns": posted_t_ns})  # fmt: skip
 
     def after_record(self, on: bool, a: Ack) -> str:
         """The loop's answer to RECORD: the recording starts at its tick, or ends before it

@@ -72,6 +72,7 @@ def test_loop_and_server_processes_talk_through_shared_memory(link):
     assert out["role"] == "control" and out["tick_b"] == 55.0 and out["kind"] is Kind.ESTOP
     t_ns = out["ack"].pop("t_ns")
     assert t_ns > 0  # stamped on arrival
+    assert out["ack"].pop("posted_t_ns") >= t_ns  # and when it went into the slot
     assert out["ack"] == {"type": "ack", "seq": 1, "ok": True,
                           "message": "e-stop: coils at zero", "tick": 17}  # fmt: skip
 

@@ -168,6 +168,8 @@ def test_command_round_trip_stamped_on_arrival_and_acked_with_the_tick(tmp_path)
             assert cmd.t_ns > 0
             b.slot.ack(Ack(cmd.seq, True, "manual input", 1234))
             ack = await json_of(ws, "ack")
+            posted_t_ns = ack.pop("posted_t_ns")  # noted just after the write into the slot
+            assert cmd.t_ns <= posted_t_ns
             assert ack == {"type": "ack", "seq": 7, "ok": True, "message": "manual input",
                            "tick": 1234, "t_ns": cmd.t_ns}  # fmt: skip
 
