@@ -87,6 +87,8 @@ class Devices:
     coils: CoilDriver
     truth: Callable[[], object] | None = None  # sim only: for scoring and logging
     frame_truth: Callable[[int], tuple[float, float]] | None = None  # sim: body in frame seq
+    # sim on the wall clock: the world's catch-up, lent the loop's wait (RealtimeClock's idle)
+    idle: Callable[[], None] | None = None
 
 
 @runtime_checkable
@@ -126,9 +128,12 @@ class Capabilities:
     camera_report: CameraReport | None
     clock_stats: ClockStats | None
     finite_camera: FiniteCamera | None = None  # a replay: the run ends STOPPED at its end
+    idle: Callable[[], None] | None = None  # Devices.idle: for the scheduler's waits
 
     @classmethod
     def of(cls, dev: Devices) -> Capabilities:
+        from firmware_host.realtime import RealtimeClock  # (imports OpenCV: not at module load)
+
         coils = dev.coils
         dead_man = isinstance(coils, DeadMan)
         return cls(
@@ -138,6 +143,7 @@ class Capabilities:
             camera_report=dev.camera if isinstance(dev.camera, CameraReport) else None,
             clock_stats=dev.clock if isinstance(dev.clock, ClockStats) else None,
             finite_camera=dev.camera if isinstance(dev.camera, FiniteCamera) else None,
+            idle=dev.idle if isinstance(dev.clock, RealtimeClock) else None,
         )
 
 
@@ -179,4 +185,5 @@ def build_devices(cfg, start_pose: tuple[float, float, float]) -> Devices:
         coils=bench.coils,
         truth=bench.truth,
         frame_truth=frame_truth_mm,
+        idle=bench.idle if rt else None,
     )

@@ -201,7 +201,7 @@ class ClosedLoop:
             self.tick.last_frame = first.frame
             self.wd.start(first.arrival_ns, first.frame.seq, first.frame.t_ns)
             self.records.start()  # the tables' files open now, not in a tick's slack
-            sched = Scheduler(clock, period_ns)
+            sched = Scheduler(clock, period_ns, idle=self.caps.idle)
             self.safety.arm()
             if self.operator is None:
                 self.safety.run()  # with an operator: ARMED until START

@@ -36,6 +36,11 @@ class RealtimeClock:
     SCHED_FIFO the OS wakes within tens of us, so the loop spins ~0.1 ms a tick instead of the
     fixed 1 ms of sim_hal.WallClock; under load the margin widens before deadlines are lost.
     The time source and the sleep are injectable, so the logic is testable without waiting.
+
+    sleep_until(t, idle) lends the wait to idle work (the simulated world's physics catch-up,
+    which is no part of a real bench's tick): the OS wakes it a little earlier, idle() runs, and
+    the spin takes the rest. How much earlier follows idle's recent worst duration, as the
+    margin follows the OS; idle is skipped when a late wake leaves no time for it.
     """
 
     def __init__(
@@ -64,6 +69,11 @@ class RealtimeClock:
         self.late_wakes = 0  # OS sleeps that woke after the deadline itself
         self.max_overshoot_ns = 0
         self.spin_ns_total = 0
+        # idle work (sleep_until's idle): its lead before the margin follows its peak duration
+        self.idle_lead_ns = 0
+        self._idle_peak_ns = 0.0
+        self.idle_ns_total = 0
+        self.idle_skipped = 0  # sleeps that had idle work but no time for it
         self._origin_ns = time_ns()
 
     @classmethod
@@ -75,10 +85,11 @@ class RealtimeClock:
         """Loop time, ns since construction. RT-safe."""
         return self._time_ns() - self._origin_ns
 
-    def sleep_until(self, t_ns: int) -> None:
-        """Block until now_ns() >= t_ns (at once for a past deadline). RT-safe."""
+    def sleep_until(self, t_ns: int, idle: Callable[[], None] | None = None) -> None:
+        """Block until now_ns() >= t_ns (at once for a past deadline); idle() runs once in
+        the wait if there is time for it. RT-safe (if idle is)."""
         now = self.now_ns()
-        wake = t_ns - self.margin_ns
+        wake = t_ns - self.margin_ns - (self.idle_lead_ns if idle is not None else 0)
         if wake > now:
             self._sleep_s((wake - now) * 1e-9)
             now = self.now_ns()
@@ -92,10 +103,25 @@ class RealtimeClock:
             self._peak_ns = max(float(over), self._peak_ns * self._decay)
             m = int(self._guard * self._peak_ns)
             self.margin_ns = min(self.spin_max_ns, max(self.spin_min_ns, m))
+        if idle is not None:
+            now = self._idle(idle, t_ns, now)
         t_spin = now
         while now < t_ns:
             now = self.now_ns()
         self.spin_ns_total += now - t_spin
+
+    def _idle(self, idle: Callable[[], None], t_ns: int, now: int) -> int:
+        """idle() if its recent peak fits before t_ns; its lead learns as the margin does."""
+        if t_ns - now < self._idle_peak_ns:
+            self.idle_skipped += 1
+            return now
+        idle()
+        end = self.now_ns()
+        took = end - now
+        self.idle_ns_total += took
+        self._idle_peak_ns = max(float(took), self._idle_peak_ns * self._decay)
+        self.idle_lead_ns = min(self.spin_max_ns, int(self._guard * self._idle_peak_ns))
+        return end
 
     def stats(self) -> dict[str, float]:
         return {
@@ -104,6 +130,9 @@ class RealtimeClock:
             "max_overshoot_us": round(self.max_overshoot_ns / 1e3, 1),
             "spin_margin_us": round(self.margin_ns / 1e3, 1),
             "spin_total_ms": round(self.spin_ns_total / 1e6, 1),
+            "idle_total_ms": round(self.idle_ns_total / 1e6, 1),
+            "idle_lead_us": round(self.idle_lead_ns / 1e3, 1),
+            "idle_skipped": self.idle_skipped,
         }
 
 

@@ -30,10 +30,15 @@ class SchedulerStats:
 class Scheduler:
     """Absolute-deadline tick scheduler over a hal.Clock."""
 
-    def __init__(self, clock: Clock, period_ns: int) -> None:
+    def __init__(
+        self, clock: Clock, period_ns: int, idle: Callable[[], None] | None = None
+    ) -> None:
+        """idle: work lent the wait before each deadline (a simulated world's catch-up on
+        the wall clock); only a clock whose sleep_until takes it (RealtimeClock)."""
         if period_ns <= 0:
             raise ValueError(f"period must be > 0 ns, got {period_ns}")
         self.clock = clock
+        self._idle = idle
         self.period_ns = int(period_ns)
         self.stats = SchedulerStats()
         self.next_ns: int | None = None
@@ -46,7 +51,10 @@ class Scheduler:
         """Wait for the next deadline; return (deadline_ns, start_late_ns). RT-safe."""
         assert self.next_ns is not None, "start() first"
         deadline = self.next_ns
-        self.clock.sleep_until(deadline)
+        if self._idle is None:
+            self.clock.sleep_until(deadline)
+        else:
+            self.clock.sleep_until(deadline, self._idle)
         late = self.clock.now_ns() - deadline
         if late > self.stats.max_start_late_ns:
             self.stats.max_start_late_ns = late

@@ -92,6 +92,7 @@ class SimBench:
             self.camera = SimCamera(
                 self.renderer, self.clock, params.camera, rng_frames, self._advance
             )
+        self._collect = self.camera.collect if camera_process else None
         self._fb = self._ff = self._fphi = self._fphase = 0.0  # the field (FieldState.zero())
         self._next_seq = 0
         self._next_cap_ns = 0
@@ -111,6 +112,17 @@ class SimBench:
     def frame_truth(self, seq: int) -> FrameTruth | None:
         """Truth of a recently delivered frame (see SimCamera.frame_truth)."""
         return self.camera.frame_truth(seq)
+
+    def idle(self) -> None:
+        """The world's catch-up while the loop waits for its next deadline (the wall clock
+        lends it the wait: firmware_host.realtime.RealtimeClock): physics up to now and the
+        render process's answers, so that a tick's camera.read() finds a step or two left, as
+        a real camera's read finds a frame. The same world as catching up in read(): steps
+        are on a fixed grid, commands apply from their t_apply, and nothing runs past now.
+        RT-safe."""
+        self._advance()
+        if self._collect is not None:
+            self._collect()
 
     def _advance(self) -> None:
         """Step the physics up to clock.now_ns(). RT-safe (cost ~ steps taken, ~5 us each)."""

@@ -89,6 +89,7 @@ class ProcessCamera(CaptureBook):
         self._map: mmap.mmap | None = None
         self._buf: np.ndarray | None = None
         self.late_renders = 0  # frames not rendered yet when due (wall clock)
+        self._failed: RuntimeError | None = None  # what collect() found between ticks
         self._late_seq = -1
         self.render_ns: deque[int] = deque(maxlen=100_000)  # the child's time per render
 
@@ -213,6 +214,16 @@ class ProcessCamera(CaptureBook):
             self._outstanding -= 1
             self.render_ns.append(render_ns)
 
+    def collect(self) -> None:
+        """Take in the render process's answers that came so far, without waiting (between
+        ticks: read() then has fewer to take). RT-safe."""
+        if not self.is_open or self._failed is not None:
+            return
+        try:
+            self._receive(block=False)
+        except RuntimeError as e:  # the process failed: read() says so, a fault in the tick
+            self._failed = e
+
     def read(self) -> Frame | None:
         """Newest frame ready and rendered by now, or None if none is new. RT-safe.
 
@@ -220,6 +231,8 @@ class ProcessCamera(CaptureBook):
         slot in the shared ring (valid for the frames the module doc says)."""
         if not self.is_open:
             raise RuntimeError("ProcessCamera.read() before open()")
+        if self._failed is not None:
+            raise self._failed
         self._advance()
         self._receive(block=False)
         ready_ns = self.clock.now_ns() - self.latency_ns

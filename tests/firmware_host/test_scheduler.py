@@ -188,3 +188,56 @@ def test_an_os_wake_past_the_deadline_is_counted_and_widens_the_margin():
     before = ft.t
     clk.sleep_until(0)  # a past deadline returns at once
     assert ft.t - before <= 2 * US and clk.sleeps == 1
+
+
+def test_idle_work_runs_once_in_each_wait_before_the_spin_and_its_lead_is_learned():
+    ft = FakeTime([40 * US] * 200)
+    clk = RealtimeClock(50 * US, 2000 * US, time_ns=ft.time_ns, sleep_s=ft.sleep_s)
+    ran_at = []
+
+    def idle():  # 300 us of work (a simulated world's catch-up)
+        ran_at.append(ft.t)
+        ft.t += 300 * US
+
+    t = 0
+    for _ in range(200):
+        t += PERIOD
+        clk.sleep_until(t, idle)
+        assert 0 <= clk.now_ns() - t <= 2 * US  # the deadline is still met exactly
+    assert len(ran_at) == 200 and clk.idle_skipped == 0
+    # the OS wakes it earlier by 1.5 x the idle work's peak (+ the clock reads around it)
+    assert clk.idle_lead_ns == pytest.approx(1.5 * 301 * US, abs=2 * US)
+    assert clk.stats()["idle_total_ms"] == pytest.approx(200 * 0.301, abs=0.2)
+    # it ran in the wait, after the OS sleep: inside [deadline - lead - margin, deadline)
+    d = 200 * PERIOD
+    assert d - clk.idle_lead_ns - clk.margin_ns - 5 * US <= ran_at[-1] < d
+
+
+def test_idle_work_is_skipped_when_a_late_wake_leaves_no_time_for_it():
+    ft = FakeTime([0] * 3 + [3000 * US])  # the fourth OS sleep wakes 3 ms late
+    clk = RealtimeClock(50 * US, 2000 * US, time_ns=ft.time_ns, sleep_s=ft.sleep_s)
+    calls = []
+
+    def idle():
+        calls.append(ft.t)
+        ft.t += 300 * US
+
+    for k in range(1, 5):
+        clk.sleep_until(k * PERIOD, idle)
+    assert len(calls) == 3 and clk.idle_skipped == 1  # no idle past the deadline
+    assert clk.late_wakes == 1
+
+
+def test_the_scheduler_lends_its_waits_to_idle_work_only_when_given_it():
+    ft = FakeTime([])
+    clk = RealtimeClock(50 * US, 2000 * US, time_ns=ft.time_ns, sleep_s=ft.sleep_s)
+    calls = []
+    s = Scheduler(clk, PERIOD, idle=lambda: calls.append(ft.t))
+    s.start(PERIOD)
+    for _ in range(3):
+        s.wait_next()
+        s.finish_tick()
+    assert len(calls) == 3
+    s = Scheduler(FakeClock(0), PERIOD)  # a clock without idle work: sleep_until(t) as ever
+    s.start()
+    s.wait_next()

@@ -97,3 +97,33 @@ def test_realtime_bench_runs_on_the_wall_clock():
     assert isinstance(b.clock, WallClock)
     t = b.truth()
     assert 0 <= t.t_ns <= b.clock.now_ns()
+
+
+def _world(idle_at_ns: tuple[int, ...]) -> tuple[list, list]:
+    """Commands, frames and truth over 0.3 s, with bench.idle() at the times given."""
+    b = make_bench(quiet_params(), pose=(1.0, -2.0, 0.3))
+    idles = list(idle_at_ns)
+    frames, truths = [], []
+    for k in range(30):  # ticks at 100 Hz: read, then write with a 2.5 ms actuation delay
+        t = k * 10 * MS
+        for t_idle in [i for i in idles if i < t]:
+            b.clock.sleep_until(t_idle)
+            b.idle()
+            idles.remove(t_idle)
+        b.clock.sleep_until(t)
+        f = b.camera.read()
+        if f is not None:
+            frames.append((f.seq, f.t_ns, f.image.tobytes()))
+        cmd = FieldCommand(40.0 + k, 9.0 + 0.1 * k, 0.2 * k)
+        b.coils.write(COIL_CAL.currents_for(cmd), t + 2_500_000)
+        truths.append(b.truth())
+    return frames, truths
+
+
+def test_idle_catch_up_between_ticks_leaves_the_world_as_it_was():
+    # the wall clock lends the loop's waits to bench.idle(): physics and captures made there
+    # must be the ones a tick's own read would have made, frame for frame, bit for bit
+    lazy = _world(())
+    eager = _world(tuple(k * 10 * MS - d for k in range(1, 30) for d in (7_300_000, 900_000)))
+    assert eager[1] == lazy[1]
+    assert eager[0] == lazy[0] and len(lazy[0]) >= 25
