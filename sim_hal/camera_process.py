@@ -104,8 +104,12 @@ class ProcessCamera(CaptureBook):
     ) -> None:
         """Bench side: the world at capture seq. Sends it to be rendered. RT-safe."""
         cap = self._new_capture(seq, state, vx_mm_s, vy_mm_s, turn_rate_rad_s, field_scale)
-        if self.is_open:
-            self._dispatch(cap, self.clock.now_ns())
+        if self.is_open and self._failed is None:
+            try:
+                self._dispatch(cap, self.clock.now_ns())
+            except OSError as e:  # the child is gone: a camera fault at the next read, not
+                # an error of whoever moved the world (a coil write, the loop's wait)
+                self._failed = RuntimeError(f"camera process ended unexpectedly ({e})")
 
     def _dispatch(self, cap: Capture, now_ns: int) -> None:
         # A capture whose successor is already due is never delivered: do not render it.

@@ -54,3 +54,13 @@ def test_close_while_a_frame_is_held_does_not_raise(bench):
     bench.camera.close()
     assert not bench.camera.is_open
     assert f.image.shape == (1024, 1280)
+
+
+def test_a_render_process_that_died_between_ticks_is_reported_by_the_next_read(bench):
+    _frames(bench, 1)
+    bench.camera._proc.kill()  # the render process dies while the loop waits
+    bench.camera._proc.wait()
+    bench.clock.advance(10 * MS)
+    bench.idle()  # the catch-up between ticks finds it and must not raise out of the wait
+    with pytest.raises(RuntimeError, match="camera process"):
+        bench.camera.read()  # the tick's read does: a camera fault in that tick
