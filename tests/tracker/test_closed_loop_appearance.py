@@ -1,6 +1,12 @@
 """The whole loop on the simulated bench (virtual clock) with a swimmer that does not look
 like the reference one: a bright swimmer on dark water, and a low-contrast swimmer. Both must
-be acquired in the first frame and complete path O like the reference swimmer."""
+be acquired in the first frame and complete path O like the reference swimmer.
+
+The frames are the full 1280 x 1024 of configs/sim.toml (not tests/firmware_host/
+small_frames.py): acquisition searches the whole first frame, and only at this size are the
+dish rim and the bench beyond it in view (the dish's 50 mm radius against a 64 x 51 mm view at
+640 x 512), so their levels, which each look sets, are part of what the tracker must see past.
+No plots: no test here reads them (run.plots = false; they cost ~1.5 s of CPU a run)."""
 
 from __future__ import annotations
 
@@ -22,7 +28,7 @@ LOOKS = {
 
 @pytest.mark.parametrize("look", sorted(LOOKS))
 def test_a_swimmer_of_another_look_completes_path_o_like_the_reference(tmp_path, look):
-    s, _, _ = execute(resolve_config(CONFIG, LOOKS[look]), "O", tmp_path)
+    s, _, _ = execute(resolve_config(CONFIG, [*LOOKS[look], "run.plots=false"]), "O", tmp_path)
     assert s["completed"] and s["final_state"] == "STOPPED"
     # the reference swimmer's bounds (tests/firmware_host/test_closed_loop.py)
     assert s["rmsd_mm"] < 1.5
