@@ -190,14 +190,23 @@ def test_bench_cli_rejects_unknown_names_and_a_video_without_gt(tmp_path):
 def test_bench_cli_scores_a_recorded_video_with_otb_ground_truth(tmp_path, capsys):
     run = build("fast_turns", 30, seed=3)
     video, gt_file = tmp_path / "clip.avi", tmp_path / "groundtruth_rect.txt"
+    # a 320 x 256 window of the frames around the swimmer (it moves < 2 mm in 0.3 s): what
+    # is under test is the video path and the OTB file, not the frame's size; encoding and
+    # decoding whole 1280 x 1024 frames (once per tracker) cost ~1.5 s of CPU
+    frames = list(run.frames())
+    cu, cv = (round(c) for c in frames[0][1].center_px)
+    u0, v0 = min(max(cu - 160, 0), 1280 - 320), min(max(cv - 128, 0), 1024 - 256)
     # FFV1 is lossless, so the trackers see exactly the rendered frames
-    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), run.fps, (1280, 1024), False)
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), run.fps, (320, 256), False)
     assert w.isOpened()
     lines, first = [], None
-    for image, gt in run.frames():
+    for full, gt in frames:
+        image = np.ascontiguousarray(full[v0 : v0 + 256, u0 : u0 + 320])
         w.write(image)
         first = image if first is None else first
-        lines.append(",".join(str(v) for v in to_pixel_box(gt.bbox)))
+        x, y, bw, bh = gt.bbox
+        assert u0 <= x and x + bw <= u0 + 320 and v0 <= y and y + bh <= v0 + 256
+        lines.append(",".join(str(v) for v in to_pixel_box((x - u0, y - v0, bw, bh))))
     w.release()
     # OTB files come with commas, tabs or spaces
     gt_file.write_text(
