@@ -17,6 +17,7 @@ from hal.backends.serial_amp import (
 )
 from hal.current_limits import CurrentLimits
 from sim_hal.amp_emulator import FLAG_IL, FLAG_OT, FLAG_WDG, AmpEmulator
+from tests.firmware_host.small_frames import SMALL_FRAMES
 
 LIMITS = CurrentLimits((3.0, 3.0, 4.0), 50.0)
 # How long a test waits for a reply it expects: only a bound on a hung test. The emulator
@@ -183,7 +184,9 @@ def test_the_whole_loop_runs_through_the_emulated_amplifier(tmp_path, monkeypatc
     from firmware_host.loop import Devices
     from hal import CoilCalibration
 
-    cfg = session.resolve_config("configs/sim.toml", ["run.duration_s=1.5"])
+    # the amplifier's line is under test, not the frames nor the plots: SMALL_FRAMES, no plots
+    sets = ["run.duration_s=1.5", "run.plots=false", *SMALL_FRAMES]
+    cfg = session.resolve_config("configs/sim.toml", sets)
     sim_only = session.build_devices
     emu = AmpEmulator(idle_stop_s=10.0)
 
