@@ -70,9 +70,9 @@ def test_start_off_the_path_joins_it_and_completes():
 
 
 def test_same_seed_same_run_and_other_seeds_differ():
-    a = cached_run("N", NOMINAL, 3)
-    assert run("N", NOMINAL, 3) == a
-    assert run("N", NOMINAL, 4) != a
+    a = cached_run("N", NOMINAL, 0)  # made once for the tests above as well
+    assert run("N", NOMINAL, 0) == a
+    assert run("N", NOMINAL, 1) != a
 
 
 @pytest.mark.parametrize("name", ["square", "figure8", "line"])
