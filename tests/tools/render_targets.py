@@ -15,20 +15,6 @@ from sim_hal import SimCameraParams, build_static_scene
 BLACK, WHITE, PAPER = 30.0, 220.0, 200.0
 
 
-def _to_mm(cal: CameraCalibration, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    c, s = np.cos(cal.rotation_rad), np.sin(cal.rotation_rad)
-    du, dv = (u - cal.u0_px) / cal.px_per_mm, (v - cal.v0_px) / cal.px_per_mm
-    return c * du + s * dv, -s * du + c * dv
-
-
-def _board_value(x: np.ndarray, y: np.ndarray, cols: int, rows: int, sq: float) -> np.ndarray:
-    m = np.floor(x / sq + 0.5 * (cols - 1)) + 1  # square column, 0..cols on the board
-    n = np.floor(y / sq + 0.5 * (rows - 1)) + 1
-    on = (m >= 0) & (m <= cols) & (n >= 0) & (n <= rows)
-    dark = ((m + n) % 2) == 0
-    return np.where(on, np.where(dark, BLACK, WHITE), PAPER)
-
-
 def render_checkerboard(
     cal: CameraCalibration,
     cols: int,
@@ -48,12 +34,24 @@ def render_checkerboard(
         pts = np.stack([uu.ravel(), vv.ravel()], axis=1).reshape(-1, 1, 2)
         ideal = cv2.undistortPoints(pts, k, dist, P=k).reshape(h, w, 2)
         uu, vv = ideal[..., 0], ideal[..., 1]
+    # board coordinates in squares: X = x / square_mm + (cols - 1) / 2 with x, y in mm the
+    # world's axes (the calibration's rotation, origin at the board's centre); linear in the
+    # pixel, so a sub-sample only adds a constant to the pixel centre's. The square column
+    # m = floor(X) + 1 is 0..cols on the board, and (m + n) even is a dark square.
+    c, s = np.cos(cal.rotation_rad), np.sin(cal.rotation_rad)
+    sq_per_px = 1.0 / (cal.px_per_mm * square_mm)
+    du0, dv0 = uu - cal.u0_px, vv - cal.v0_px
+    bx = (c * du0 + s * dv0) * sq_per_px + 0.5 * (cols - 1)
+    by = (-s * du0 + c * dv0) * sq_per_px + 0.5 * (rows - 1)
+    lut = np.array([PAPER, WHITE, BLACK])  # off the board, light square, dark square
     acc = np.zeros((h, w))
     offs = (np.arange(ss) + 0.5) / ss - 0.5
     for du in offs:
         for dv in offs:
-            x, y = _to_mm(cal, uu + du, vv + dv)
-            acc += _board_value(x, y, cols, rows, square_mm)
+            m = np.floor(bx + (c * du + s * dv) * sq_per_px).astype(np.int64) + 1
+            n = np.floor(by + (-s * du + c * dv) * sq_per_px).astype(np.int64) + 1
+            on = (m >= 0) & (m <= cols) & (n >= 0) & (n <= rows)
+            acc += lut[on * (1 + (((m + n) & 1) == 0))]
     img = acc / (ss * ss) + rng.normal(0.0, noise, acc.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
