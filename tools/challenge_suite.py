@@ -26,6 +26,7 @@ box of the body outline over the exposure.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
@@ -578,17 +579,23 @@ class ScenarioRun:
             feats += _tweezers(self.trajectory, self.swimmer, self.cal, n_frames)
         if spec.defocus_px > 0.0:
             feats.append(ExtraBlur(spec.defocus_px))
-        self.renderer: SwimmerRenderer | ColourSwimmerRenderer
-        if spec.bgr is not None:
-            self.renderer = ColourSwimmerRenderer(
-                spec.bgr, self.swimmer, self.cal, DISH_RADIUS_MM, r_scene, feats
-            )
-        else:
-            self.renderer = SwimmerRenderer(
-                spec.camera, self.swimmer, self.cal, DISH_RADIUS_MM, r_scene, feats
-            )
+        self._feats, self._r_scene = feats, r_scene  # the renderer's, built when first asked
         self._occluded = (
             occlusion_window(n_frames) if spec.trouble == "tweezers" else (math.inf, math.inf)
+        )
+
+    @functools.cached_property
+    def renderer(self) -> SwimmerRenderer | ColourSwimmerRenderer:
+        """The scenario's renderer, built on first use: its static scene is half the cost of
+        build(), and a user of the trajectory alone (a test of the pilots) never needs it.
+        Its own Generator (r_scene) makes it the same whenever it is built."""
+        spec = self.spec
+        if spec.bgr is not None:
+            return ColourSwimmerRenderer(
+                spec.bgr, self.swimmer, self.cal, DISH_RADIUS_MM, self._r_scene, self._feats
+            )
+        return SwimmerRenderer(
+            spec.camera, self.swimmer, self.cal, DISH_RADIUS_MM, self._r_scene, self._feats
         )
 
     def tilt_rad(self, t_s: float) -> float:
