@@ -30,6 +30,24 @@ class StepClock:
         self.t = max(self.t, t_ns)
 
 
+def window_around_the_swimmer(run, w: int = 320, h: int = 256):
+    """The run's frames cut to a w x h window around the swimmer's first position, and their
+    pixel boxes (OTB's x, y, w, h) shifted into it; asserts the box stays inside. For the tests
+    of a recorded clip or an OTB folder, whose claim is the file path and the scoring, not the
+    frame's size (whole frames cost ~10 ms each to encode and to decode)."""
+    frames = list(run.frames())
+    cu, cv = (round(c) for c in frames[0][1].center_px)
+    full_h, full_w = frames[0][0].shape[:2]
+    u0, v0 = min(max(cu - w // 2, 0), full_w - w), min(max(cv - h // 2, 0), full_h - h)
+    out = []
+    for image, gt in frames:
+        x, y, bw, bh = gt.bbox
+        assert u0 <= x and x + bw <= u0 + w and v0 <= y and y + bh <= v0 + h
+        box = ",".join(str(v) for v in to_pixel_box((x - u0, y - v0, bw, bh)))
+        out.append((np.ascontiguousarray(image[v0 : v0 + h, u0 : u0 + w]), gt, box))
+    return out
+
+
 # ------------------------------------------------------------------------ challenge suite
 def test_every_scenario_renders_full_size_frames_with_consistent_truth():
     for name in SCENARIOS:
@@ -190,24 +208,15 @@ def test_bench_cli_rejects_unknown_names_and_a_video_without_gt(tmp_path):
 def test_bench_cli_scores_a_recorded_video_with_otb_ground_truth(tmp_path, capsys):
     run = build("fast_turns", 30, seed=3)
     video, gt_file = tmp_path / "clip.avi", tmp_path / "groundtruth_rect.txt"
-    # a 320 x 256 window of the frames around the swimmer (it moves < 2 mm in 0.3 s): what
-    # is under test is the video path and the OTB file, not the frame's size; encoding and
-    # decoding whole 1280 x 1024 frames (once per tracker) cost ~1.5 s of CPU
-    frames = list(run.frames())
-    cu, cv = (round(c) for c in frames[0][1].center_px)
-    u0, v0 = min(max(cu - 160, 0), 1280 - 320), min(max(cv - 128, 0), 1024 - 256)
+    # a window of the frames around the swimmer (it moves < 2 mm in 0.3 s)
+    frames = window_around_the_swimmer(run)
     # FFV1 is lossless, so the trackers see exactly the rendered frames
     w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), run.fps, (320, 256), False)
     assert w.isOpened()
-    lines, first = [], None
-    for full, gt in frames:
-        image = np.ascontiguousarray(full[v0 : v0 + 256, u0 : u0 + 320])
+    for image, _, _ in frames:
         w.write(image)
-        first = image if first is None else first
-        x, y, bw, bh = gt.bbox
-        assert u0 <= x and x + bw <= u0 + 320 and v0 <= y and y + bh <= v0 + 256
-        lines.append(",".join(str(v) for v in to_pixel_box((x - u0, y - v0, bw, bh))))
     w.release()
+    first, lines = frames[0][0], [box for _, _, box in frames]
     # OTB files come with commas, tabs or spaces
     gt_file.write_text(
         "\n".join(ln if i % 2 else ln.replace(",", "\t") for i, ln in enumerate(lines))
@@ -238,13 +247,13 @@ def test_bench_cli_scores_otb_layout_sequences_with_precision_and_success(tmp_pa
     ):
         (root / name / "img").mkdir(parents=True)
         lines = []
-        for image, gt in build(scen, 8, seed=5).frames():
+        for image, gt, box in window_around_the_swimmer(build(scen, 8, seed=5)):
             img = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if colour else image
             suffix = "jpg" if colour else "png"
             # JPEG at full quality: near-lossless, and the reader must take both kinds
             cv2.imwrite(str(root / name / "img" / f"{gt.index + 1:04d}.{suffix}"), img,
                         [cv2.IMWRITE_JPEG_QUALITY, 100])  # fmt: skip
-            lines.append(",".join(str(v) for v in to_pixel_box(gt.bbox)))
+            lines.append(box)
         (root / name / "groundtruth_rect.txt").write_text("\n".join(lines))
     (root / "not_a_sequence").mkdir()
     out = tmp_path / "out"
