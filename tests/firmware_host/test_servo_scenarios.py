@@ -11,19 +11,20 @@ import pytest
 
 from firmware_host.session import resolve_config
 from servo import SpeedModel, make_path
-from tests.firmware_host.small_frames import SMALL_FRAMES
 
 CONFIG = "configs/sim.toml"
 STRESSED = [
     "sim.swimmer.speed_gain=0.6",
     "sim.swimmer.heading_bias_deg_s=8",
     "sim.disturbance.drift_mm_s=0.4",
-    # the stress is on the swimmer, not the camera: SMALL_FRAMES, 640 x 512 px at the same
-    # 10 px/mm (the dish centre at the image centre), still sees the swimmer anywhere within
-    # 25 mm of it (paths O and N stay within 20 mm), and a tick is simulated and rendered in
-    # ~0.5 ms instead of 1.05 ms; the summaries agree with 800 x 640's to 0.002 mm rmsd, the
-    # same turns (O 0.0650 / 0.0654, N 0.1198 / 0.1212, N's two turns 2.79 s, 2026-12-16)
-    *SMALL_FRAMES,
+    # the stress is on the swimmer, not the camera: 800 x 640 px at the same 10 px/mm (the
+    # dish centre at the image centre) still sees the swimmer anywhere within 32 mm of it,
+    # and a tick is simulated and rendered in 0.6 ms instead of 1.05 ms; the summaries agree
+    # with 1280 x 1024's to 0.001 mm rmsd (O 0.0654 / 0.0651, N 0.1212 / 0.1209, 2026-12-16)
+    "sim.camera.width_px=800",
+    "sim.camera.height_px=640",
+    "camera_map.u0_px=400",
+    "camera_map.v0_px=320",
 ]
 SCENARIOS = {"reference": [], "stressed": STRESSED}
 
