@@ -27,6 +27,7 @@ const st = {
   acks: [],
   sent: [],
   heartbeatPaused: false,
+  shownTick: null, // the telemetry the status panel shows
 };
 
 // ---------- connection ----------
@@ -210,10 +211,10 @@ setInterval(() => {
 
 setInterval(() => {
   const m = manual.sample();
-  $("man_b").textContent = `${m.b.toFixed(1)} G`;
-  $("man_dir").textContent = `${deg(m.dirRad).toFixed(0)} °`;
-  $("man_src").textContent = m.source;
-  $("man_dm").textContent = m.deadMan ? "held" : "released";
+  setText("man_b", `${m.b.toFixed(1)} G`);
+  setText("man_dir", `${deg(m.dirRad).toFixed(0)} °`);
+  setText("man_src", m.source);
+  setText("man_dm", m.deadMan ? "held" : "released");
   if (st.heartbeatPaused || st.role !== "control" || !isManual()) return;
   send("MANUAL_INPUT", { args: [round3(m.b), round3(m.dirRad), m.f, m.deadMan ? 1 : 0] });
 }, MANUAL_INPUT_MS);
@@ -225,8 +226,8 @@ setInterval(() => {
   const now = performance.now();
   if (now - telT0 >= 1000) {
     const dt = (now - telT0) / 1000;
-    $("s_tel").textContent = `${((st.ticksIn - telN0) / dt).toFixed(0)} Hz`;
-    $("s_fps").textContent = `${((view.framesShown - framesN0) / dt).toFixed(1)} fps`;
+    setText("s_tel", `${((st.ticksIn - telN0) / dt).toFixed(0)} Hz`);
+    setText("s_fps", `${((view.framesShown - framesN0) / dt).toFixed(1)} fps`);
     telT0 = now;
     telN0 = st.ticksIn;
     framesN0 = view.framesShown;
@@ -237,35 +238,52 @@ setInterval(() => {
 // ---------- status panel ----------
 
 function renderStatus(t) {
-  if (!t) return;
+  if (!t || t === st.shownTick) return; // no new telemetry: nothing to redraw
+  st.shownTick = t;
   st.state = t.state;
   st.reason = t.reason ?? null;
+  setText("state", t.state);
   const sb = $("state");
-  sb.textContent = t.state;
-  sb.dataset.state = t.state;
-  $("reason").textContent = t.reason ? `reason: ${t.reason}` : "";
-  $("safepanel").hidden = t.state !== "SAFE";
-  $("safereason").textContent = t.reason || "—";
+  if (sb.dataset.state !== t.state) sb.dataset.state = t.state;
+  setText("reason", t.reason ? `reason: ${t.reason}` : "");
+  setHidden("safepanel", t.state !== "SAFE");
+  setText("safereason", t.reason || "—");
   const lost = t.lost === 1 || t.lost === true;
-  $("lost").hidden = !lost;
-  $("recbadge").hidden = !t.recording;
-  if (document.activeElement !== $("record")) $("record").checked = Boolean(t.recording);
-  $("s_phase").textContent = t.phase ?? "—";
-  $("s_score").textContent = fmt(t.track_score, 2);
-  $("s_b").textContent = fmt(t.b_gauss, 1, "G");
-  $("s_f").textContent = fmt(t.f_hz, 1, "Hz");
-  $("s_dir").textContent = fmt(t.direction_deg, 1, "°");
-  $("s_head").textContent = fmt(t.est_heading_deg, 1, "°");
-  $("s_xt").textContent = fmt(t.cross_track_mm, 2, "mm");
-  $("s_he").textContent = fmt(t.heading_err_deg, 1, "°");
-  for (const a of ["x", "y", "z"]) {
-    $(`i_${a}`).textContent = fmt(t[`i_${a}_amp`], 3);
-    $(`se_${a}`).textContent = fmt(t[`sense_${a}_amp`], 3);
+  setHidden("lost", !lost);
+  setHidden("recbadge", !t.recording);
+  const rec = $("record");
+  if (document.activeElement !== rec && rec.checked !== Boolean(t.recording)) {
+    rec.checked = Boolean(t.recording);
   }
-  $("s_loop").textContent = fmt(t.loop_hz, 1, "Hz");
-  $("s_tick").textContent = fmt(t.tick_us / 1000, 2, "ms");
-  $("s_miss").textContent = t.deadline_misses ?? "—";
-  $("s_lat").textContent = fmt(t.latency_us / 1000, 1, "ms");
+  setText("s_phase", t.phase ?? "—");
+  setText("s_score", fmt(t.track_score, 2));
+  setText("s_b", fmt(t.b_gauss, 1, "G"));
+  setText("s_f", fmt(t.f_hz, 1, "Hz"));
+  setText("s_dir", fmt(t.direction_deg, 1, "°"));
+  setText("s_head", fmt(t.est_heading_deg, 1, "°"));
+  setText("s_xt", fmt(t.cross_track_mm, 2, "mm"));
+  setText("s_he", fmt(t.heading_err_deg, 1, "°"));
+  for (const a of ["x", "y", "z"]) {
+    setText(`i_${a}`, fmt(t[`i_${a}_amp`], 3));
+    setText(`se_${a}`, fmt(t[`sense_${a}_amp`], 3));
+  }
+  setText("s_loop", fmt(t.loop_hz, 1, "Hz"));
+  setText("s_tick", fmt(t.tick_us / 1000, 2, "ms"));
+  setText("s_miss", String(t.deadline_misses ?? "—"));
+  setText("s_lat", fmt(t.latency_us / 1000, 1, "ms"));
+}
+
+// Write a text or a visibility only when it changes: each write, even of the same text,
+// invalidates the panel's style and layout and costs the page a new frame (paint, commit,
+// composite), at 10-20 Hz.
+function setText(id, text) {
+  const el = $(id);
+  if (el.textContent !== text) el.textContent = text;
+}
+
+function setHidden(id, hidden) {
+  const el = $(id);
+  if (el.hidden !== hidden) el.hidden = hidden;
 }
 
 function fmt(x, digits, unit = "") {

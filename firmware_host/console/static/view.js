@@ -23,25 +23,30 @@ export class LiveView {
     this.framesShown = 0;
     this.decoding = false;
     this.nextBlob = null;
+    this._raf = 0; // the animation frame asked for, 0 if none
     this._bindMouse();
-    // redraw only when something changed: a software-rendered canvas (no GPU) costs as much
-    // per redraw as a frame decode, and the browser shares the machine with the loop
-    this.dirty = true;
-    const loop = () => {
-      if (this.dirty || this.drag) {
-        this.dirty = false;
-        this.draw();
-      }
-      requestAnimationFrame(loop);
-    };
-    requestAnimationFrame(loop);
+    // the canvas follows its CSS box: a resized window redraws even when nothing else moves
+    new ResizeObserver(() => this.invalidate()).observe(canvas);
+    this.invalidate();
+  }
+
+  // Redraw at the next animation frame, once however many changes come before it. No frame
+  // is asked for while nothing changes: an animation frame requested every frame keeps the
+  // renderer and compositor producing frames at 60 Hz (0.1 s of CPU a second in software
+  // rendering, without a GPU), and the browser shares the machine with the loop.
+  invalidate() {
+    if (this._raf) return;
+    this._raf = requestAnimationFrame(() => {
+      this._raf = 0;
+      this.draw();
+    });
   }
 
   setImageSize(w, h) {
     this.imageW = w;
     this.imageH = h;
     this.canvas.parentElement.style.aspectRatio = `${w} / ${h}`;
-    this.dirty = true;
+    this.invalidate();
   }
 
   // A JPEG arrived. Decode off the main path; while one decodes keep only the newest blob,
@@ -59,7 +64,7 @@ export class LiveView {
           this.bitmap?.close?.();
           this.bitmap = bmp;
           this.framesShown++;
-          this.dirty = true;
+          this.invalidate();
         } else {
           bmp.close?.();
         }
@@ -75,7 +80,7 @@ export class LiveView {
 
   setTick(t) {
     this.tick = t;
-    this.dirty = true;
+    this.invalidate();
     if (Number.isFinite(t.est_u_px) && Number.isFinite(t.est_v_px)) {
       this.trail.push([t.est_u_px, t.est_v_px]);
       if (this.trail.length > TRAIL_N) this.trail.splice(0, this.trail.length - TRAIL_N);
@@ -84,7 +89,7 @@ export class LiveView {
 
   setPath(pointsPx) {
     this.pathPx = pointsPx || [];
-    this.dirty = true;
+    this.invalidate();
   }
 
   // canvas size in device pixels follows its CSS box; image -> canvas: s * (u, v) + (ox, oy)
@@ -116,6 +121,7 @@ export class LiveView {
       if (ev.button !== 0) return;
       const [u, v] = this.toImage(ev);
       this.drag = { u0: u, v0: v, u, v, sx0: ev.clientX, sy0: ev.clientY, points: [[u, v]] };
+      this.invalidate();
       ev.preventDefault();
     });
     window.addEventListener("mousemove", (ev) => {
@@ -124,6 +130,7 @@ export class LiveView {
       if (!this.drag) return;
       this.drag.u = u;
       this.drag.v = v;
+      this.invalidate(); // the box or the path follows the mouse
       if (this.tool === "draw") {
         const last = this.drag.points[this.drag.points.length - 1];
         if (Math.hypot(u - last[0], v - last[1]) >= 4) this.drag.points.push([u, v]);
@@ -133,6 +140,7 @@ export class LiveView {
       const d = this.drag;
       if (!d) return;
       this.drag = null;
+      this.invalidate(); // the box or the drawn stroke goes
       const moved = Math.hypot(ev.clientX - d.sx0, ev.clientY - d.sy0) >= DRAG_MIN_PX;
       if (this.tool === "draw") {
         // the path ends where the button was let go: moves closer than 4 px to the last kept
