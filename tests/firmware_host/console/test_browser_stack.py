@@ -125,17 +125,24 @@ def stack(browser, tmp_path_factory):  # browser first: no Chromium, no loop sta
     s.stop()
 
 
-@pytest.fixture
-def op(stack, new_page):
-    """The operator's page: connected, in control, showing frames."""
-    page = new_page(stack.url)
+@pytest.fixture(scope="module")
+def op(stack, browser):
+    """The operator's page: connected, in control, showing frames. One page for the module,
+    as one operator at one run (the tests run in file order and each leaves the page as an
+    operator would): a page load costs Chromium ~0.6 s of CPU, and the page's frames as much
+    again until it shows two."""
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    ctx.set_default_timeout(15_000)  # an upper bound for a loaded machine, never a wait
+    page = ctx.new_page()
+    page.goto(stack.url)
     page.wait_for_function(
         "window.__consoleTest && window.__consoleTest.state().role === 'control'",
         timeout=LONG_S * 1000,
     )
     page.wait_for_function("window.__consoleTest.state().framesShown >= 2", timeout=LONG_S * 1000)
     page.wait_for_function("window.__consoleTest.state().tick !== null")
-    return page
+    yield page
+    ctx.close()
 
 
 def tick(page) -> dict:
@@ -174,6 +181,24 @@ def command(page, selector_or_key: str, kind: str, timeout_s: float = LONG_S) ->
         timeout=timeout_s * 1000,
     )
     return page.evaluate("s => window.__consoleTest.state().acks.find(a => a.seq === s)", seq)
+
+
+def last_seq(page) -> int:
+    """The seq of the newest command the page sent (heartbeats included): an ack for a later
+    command has a larger seq. (The page keeps its last 500 acks: a count of them stops
+    growing on a page open for a minute, a seq does not.)"""
+    return page.evaluate(
+        "(s => s.length ? s[s.length - 1].seq : 0)(window.__consoleTest.state().sent)"
+    )
+
+
+def wait_ack(page, kind: str, after_seq: int, timeout_s: float = LONG_S) -> dict:
+    """The ack of the first command of this kind sent after the one with seq after_seq."""
+    return page.wait_for_function(
+        "([k, s]) => window.__consoleTest.state().acks.find(a => a.kind === k && a.seq > s)",
+        arg=[kind, after_seq],
+        timeout=timeout_s * 1000,
+    ).json_value()
 
 
 def screen_xy(page, u_px: float, v_px: float) -> tuple[float, float]:
@@ -230,13 +255,9 @@ def ensure_tracked(page) -> dict:
     """As an operator after a loss: select the swimmer again if the tracker is not on it."""
     t = tick(page)
     if not on_swimmer(t):
-        n = len(page.evaluate("window.__consoleTest.state().acks"))
+        seq = last_seq(page)
         select_swimmer(page)
-        page.wait_for_function(
-            "n => window.__consoleTest.state().acks.slice(n).some(a => a.kind === 'SELECT_POINT')",
-            arg=n,
-            timeout=LONG_S * 1000,
-        )
+        wait_ack(page, "SELECT_POINT", seq)
         t = wait_tick(page, f"t.lost === 0 && t.tick > {t['tick'] + 5}")
     return t
 
@@ -293,6 +314,7 @@ def test_bad_commands_answered_with_an_error_and_nothing_applied(op, stack):
     op.wait_for_selector("#events li.err")
     t = tick(op)
     assert t["state"] == "ARMED" and t["b_gauss"] == 0
+    op.check("input[name=tool][value=select]")  # the next test selects by a click
 
 
 def test_click_on_the_swimmer_then_it_is_tracked(op, stack):
@@ -324,13 +346,9 @@ def test_drawn_path_is_followed_to_the_end(op, stack):
     hd = math.radians(t["est_heading_deg"])
     x0, y0 = t["est_x_mm"], t["est_y_mm"]
     pts = [to_px(x0 + s * math.cos(hd), y0 + s * math.sin(hd)) for s in range(0, 9)]
-    n_acks = len(op.evaluate("window.__consoleTest.state().acks"))
+    seq = last_seq(op)
     _draw(op, pts)
-    ack = op.wait_for_function(
-        "n => window.__consoleTest.state().acks.slice(n).find(a => a.kind === 'SET_PATH')",
-        arg=n_acks,
-        timeout=LONG_S * 1000,
-    ).json_value()
+    ack = wait_ack(op, "SET_PATH", seq)
     assert ack["ok"], ack["message"]
     assert any(p.name.startswith("path_") for p in stack.run_dir.iterdir())  # saved in the run
     ack = command(op, "#start", "START")
@@ -426,12 +444,10 @@ navigator.getGamepads = () => [{
 """
 
 
-def test_manual_mode_by_gamepad_with_dead_man(stack, new_page):
-    page = new_page(stack.url, init_script=GAMEPAD_STUB)
-    page.wait_for_function(
-        "window.__consoleTest && window.__consoleTest.state().role === 'control'",
-        timeout=LONG_S * 1000,
-    )
+def test_manual_mode_by_gamepad_with_dead_man(op):
+    page = op  # a pad plugged into the operator's computer: the page reads it from now on
+    page.evaluate(GAMEPAD_STUB)
+    page.wait_for_function("window.__consoleTest.state().manual.source === 'pad: stub pad'")
     page.check("#manual")  # the loop keeps manual on; this page says so too
     wait_tick(page, "t.state === 'RUNNING' && t.phase === 'manual'")
     # stick half right (past the dead zone), dead-man held
