@@ -71,6 +71,7 @@ class FakeConsoleServer:
     def __init__(self) -> None:
         self.commands: list[dict] = []
         self.refuse: dict[str, str] = {}  # kind -> message: answer it ok=False
+        self.gen = 0
         self.tick = base_tick()
         self.path_px: list[list[float]] = []
         self.refused_origins: list[str] = []
@@ -96,16 +97,22 @@ class FakeConsoleServer:
         with self._lock:
             self.tick.update(fields)
 
-    def reset(self) -> None:
-        """Forget the last test: wait for its pages to go (so the next page gets control)."""
+    def reset(self, keep_clients: bool = False) -> int:
+        """Forget the last test; returns the new generation, which every tick from now on
+        carries as `test_gen` (the page ignores it; a test waits for it to know the page shows
+        the reset state). Unless keep_clients, first wait for the last test's pages to go (so
+        the next page gets control)."""
         deadline = time.monotonic() + 10
-        while self._clients and time.monotonic() < deadline:
+        while not keep_clients and self._clients and time.monotonic() < deadline:
             time.sleep(0.01)
         with self._lock:
             self.commands.clear()
             self.refuse.clear()
+            self.gen += 1
             self.tick = base_tick()
+            self.tick["test_gen"] = self.gen
             self.path_px = []
+            return self.gen
 
     def start(self) -> None:
         threading.Thread(target=self._run, name="fake-console", daemon=True).start()

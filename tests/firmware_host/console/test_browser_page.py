@@ -24,22 +24,70 @@ def fake():
     srv.stop()
 
 
-@pytest.fixture
-def console(fake, new_page):
-    """A controlling page, connected and showing frames."""
+@pytest.fixture(scope="module")
+def page(fake, browser):
+    """The module's one controlling page: a page load costs Chromium ~0.6 s of CPU, and its
+    first frames as much again; `console` gives each test this page as a fresh one."""
     fake.reset()
-    page = new_page(fake.url)
-    page.wait_for_function(
-        "window.__consoleTest && window.__consoleTest.state().role === 'control'"
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    ctx.set_default_timeout(15_000)  # an upper bound for a loaded machine, never a wait
+    pg = ctx.new_page()
+    pg.goto(fake.url)
+    pg.wait_for_function("window.__consoleTest && window.__consoleTest.state().role === 'control'")
+    yield pg
+    ctx.close()
+
+
+# what a test may leave on the page that a fresh page would not have
+UNDO_JS = """() => {
+  window.__consoleTest.resumeHeartbeat();
+  delete navigator.getGamepads;  // a stub pad: the page's own Gamepad API again
+  const dlg = document.getElementById("rearmdlg");
+  if (dlg.open) dlg.close("cancel");
+  document.activeElement?.blur();
+  document.getElementById("events").replaceChildren();
+}"""
+
+
+def last_seq(page) -> int:
+    """The seq of the newest command the page sent (0 if none)."""
+    return page.evaluate(
+        "(s => s.length ? s[s.length - 1].seq : 0)(window.__consoleTest.state().sent)"
     )
-    page.wait_for_function("window.__consoleTest.state().framesShown >= 2")
+
+
+@pytest.fixture
+def console(fake, page):
+    """A controlling page, connected and showing frames, as a fresh page would be: the
+    module's page with what the last test left undone, and the server's state reset."""
+    page.evaluate(UNDO_JS)
+    page.uncheck("#freeze")
+    page.uncheck("#manual")  # sends MANUAL 0 if the last test left manual on
+    page.check("input[name=tool][value=select]")
+    seq = last_seq(page)  # answered before the server forgets the commands
+    page.wait_for_function(
+        "s => s === 0 || window.__consoleTest.state().acks.some(a => a.seq === s)", arg=seq
+    )
+    gen = fake.reset(keep_clients=True)
+    page.evaluate("s => { window.__seq0 = s; }", seq)  # wait_sent counts what follows
+    page.wait_for_function("g => (window.__consoleTest.state().tick || {}).test_gen === g", arg=gen)
+    shown = page.evaluate("window.__consoleTest.state().framesShown")
+    page.wait_for_function("n => window.__consoleTest.state().framesShown >= n + 2", arg=shown)
+    # the status panel shows the reset telemetry (it redraws at 10 Hz)
+    page.wait_for_function(
+        "document.getElementById('state').textContent === 'RUNNING'"
+        " && document.getElementById('lost').hidden"
+        " && document.getElementById('safepanel').hidden"
+    )
     return page
 
 
 def wait_sent(fake, page, kind, n=1):
-    """Wait until the server holds n commands of this kind; return them."""
+    """Wait until the server holds n commands of this kind (sent since the test began);
+    return them."""
     page.wait_for_function(
-        "([k, n]) => window.__consoleTest.state().sent.filter(s => s.kind === k).length >= n",
+        """([k, n]) => window.__consoleTest.state().sent.filter(
+             s => s.kind === k && s.seq > (window.__seq0 || 0)).length >= n""",
         arg=[kind, n],
     )
     # the page sent them; the server reads them a moment later
@@ -230,12 +278,10 @@ navigator.getGamepads = () => [{
 """
 
 
-def test_manual_mode_by_gamepad_with_dead_man(fake, new_page):
-    fake.reset()
-    page = new_page(fake.url, init_script=GAMEPAD_STUB)
-    page.wait_for_function(
-        "window.__consoleTest && window.__consoleTest.state().role === 'control'"
-    )
+def test_manual_mode_by_gamepad_with_dead_man(console, fake):
+    page = console
+    page.evaluate(GAMEPAD_STUB)  # a pad plugged in: the page reads it from now on
+    page.wait_for_function("window.__consoleTest.state().manual.source === 'pad: stub pad'")
     page.check("#manual")
     # stick fully down-left, dead-man held: B = b_max, direction 135 deg (image y down)
     page.evaluate("() => { window.__pad.axes = [-0.7071, 0.7071, 0, 0]; window.__pad.a = true; }")
