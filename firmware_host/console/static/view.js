@@ -24,6 +24,7 @@ export class LiveView {
     this.decoding = false;
     this.nextBlob = null;
     this._raf = 0; // the animation frame asked for, 0 if none
+    this._drawAfterDecode = false;
     this._bindMouse();
     // the canvas follows its CSS box: a resized window redraws even when nothing else moves
     new ResizeObserver(() => this.invalidate()).observe(canvas);
@@ -36,6 +37,11 @@ export class LiveView {
   // rendering, without a GPU), and the browser shares the machine with the loop.
   invalidate() {
     if (this._raf) return;
+    if (this.decoding) {
+      // a frame is being decoded (a few ms): draw once with it, not now and again then
+      this._drawAfterDecode = true;
+      return;
+    }
     this._raf = requestAnimationFrame(() => {
       this._raf = 0;
       this.draw();
@@ -64,7 +70,7 @@ export class LiveView {
           this.bitmap?.close?.();
           this.bitmap = bmp;
           this.framesShown++;
-          this.invalidate();
+          this._drawAfterDecode = true;
         } else {
           bmp.close?.();
         }
@@ -72,6 +78,10 @@ export class LiveView {
       .catch(() => {})
       .finally(() => {
         this.decoding = false;
+        if (this._drawAfterDecode) {
+          this._drawAfterDecode = false;
+          this.invalidate();
+        }
         const next = this.nextBlob;
         this.nextBlob = null;
         if (next) this.pushFrame(next);
