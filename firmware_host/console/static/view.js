@@ -33,8 +33,9 @@ export class LiveView {
 
   // Redraw at the next animation frame, once however many changes come before it. No frame
   // is asked for while nothing changes: an animation frame requested every frame keeps the
-  // renderer and compositor producing frames at 60 Hz (0.1 s of CPU a second in software
-  // rendering, without a GPU), and the browser shares the machine with the loop.
+  // renderer producing 60 main frames a second (34 a second when asked, on the fake server's
+  // 20 ticks/s + 10 fps), each rendered in software without a GPU, and the browser shares
+  // the machine with the loop.
   invalidate() {
     if (this._raf) return;
     if (this.decoding) {
