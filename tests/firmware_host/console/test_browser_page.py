@@ -71,8 +71,10 @@ def console(fake, page):
     gen = fake.reset(keep_clients=True)
     page.evaluate("s => { window.__seq0 = s; }", seq)  # wait_sent counts what follows
     page.wait_for_function("g => (window.__consoleTest.state().tick || {}).test_gen === g", arg=gen)
+    # a frame shown after the reset: frames flow (the page was never reloaded, and so had
+    # shown frames long before)
     shown = page.evaluate("window.__consoleTest.state().framesShown")
-    page.wait_for_function("n => window.__consoleTest.state().framesShown >= n + 2", arg=shown)
+    page.wait_for_function("n => window.__consoleTest.state().framesShown >= n + 1", arg=shown)
     # the status panel shows the reset telemetry (it redraws at 10 Hz)
     page.wait_for_function(
         "document.getElementById('state').textContent === 'RUNNING'"
