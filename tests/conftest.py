@@ -40,31 +40,32 @@ XDIST_GROUPS = {
 # A worker takes the next group in the queue when it is nearly out of work, so the longest
 # groups go first (longest processing time first): what is left at the end is short, and no
 # worker starts a 60 s group when the others are about to finish. Seconds on one worker of
-# `make test` on this 2-core machine (2026-12-16, issue 10's cuts, shared: load 3-10): the
-# wall time for the groups on the real clock (realtime, the live browser stack, the scripted
-# page), the CPU time for the rest (CPU is the bound at two workers); a group not listed is
-# under 2 s. Nothing but the order depends on these figures.
+# `make test` on this 2-core machine (2026-12-16 09:45, after issue 10's cuts, quiet,
+# `--durations=0` summed per group); a group not listed is under 2 s. Nothing but the order
+# depends on these figures.
 GROUP_COST_S = {
-    "realtime": 55,  # the wall clock: 20 s run, 12 fault runs, the SIGINT run, the 2 s audit
-    "tests/firmware_host/console/test_browser_stack.py": 20,  # a live console run
-    "sim_reference": 19,
-    "tests/firmware_host/console/test_browser_page.py": 18,
-    "sim_stressed": 10,
-    "appearance_low_contrast": 9,
-    "tests/tracker/test_closed_loop_appearance.py": 8,
-    "tests/tracker/test_msftm_challenges.py": 8,
-    "tests/tools/test_bench_tracker.py": 8,
+    "realtime": 42,  # the wall clock: 20 s run, 12 fault runs, the SIGINT run, the 2 s audit
+    "tests/firmware_host/console/test_browser_stack.py": 18,  # a live console run, one page
+    "sim_reference": 13,
+    "tests/firmware_host/console/test_browser_page.py": 10,  # one page for the module
+    "sim_stressed": 8,
     "tests/tools/test_sweep_dask.py": 7,  # two Dask clusters, 8 short runs
-    "tests/servo/test_closed_loop.py": 6,
-    "tests/sim_hal/test_amp_emulator.py": 5,
-    "tests/tools/test_calibrate_camera.py": 5,
-    "tests/tools/test_characterize.py": 4,
-    "tests/firmware_host/test_operator.py": 4,
+    "tests/firmware_host/test_ticklog.py": 7,  # 10^7 rows in a subprocess
+    "tests/servo/test_closed_loop.py": 7,
+    "tests/tracker/test_msftm_challenges.py": 6,
+    "tests/tracker/test_closed_loop_appearance.py": 5,
+    "appearance_low_contrast": 4,
+    "tests/tools/test_bench_tracker.py": 4,
+    "tests/tools/test_calibrate_camera.py": 4,
     "tests/firmware_host/console/test_app.py": 4,
-    "tests/firmware_host/test_ticklog.py": 4,  # 10^7 rows in a subprocess
-    "tests/firmware_host/test_watchdog.py": 3,
-    "tests/tracker/test_msftm.py": 3,
-    "tests/firmware_host/console/test_record.py": 2,
+    "tests/tools/test_characterize.py": 3,
+    "tests/sim_hal/test_amp_emulator.py": 3,
+    "tests/firmware_host/console/test_record.py": 3,
+    "tests/tracker/test_polarity.py": 3,
+    "tests/firmware_host/test_operator.py": 3,
+    "tests/tracker/test_msftm.py": 2,
+    "tests/tools/test_fault_campaign.py": 2,
+    "tests/hal/backends/test_nidaq_interpreter.py": 2,
     "tests/tracker/test_estimator.py": 2,
 }
 
