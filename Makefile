@@ -19,18 +19,18 @@ demo: $(STAMP)
 console: $(STAMP)
 	$(VPY) -m firmware_host console --config configs/sim.toml --port 8080 --out runs/
 
-# Three workers on two cores: the real-clock tests on one, in turn (mostly waiting for their
-# deadlines: ~42 s of wall clock for ~24 s of CPU), the rest on the other two, the longest
-# groups first (tests/conftest.py). Once the suite's CPU came down (256 -> ~165 s), the third
-# worker fills the real-clock worker's idle time: 88.9 s against 101.3 s at two workers, same
-# session, quiet machine; green beside a CPU hog at three (120 s). The real-clock tests judge
-# only what the loop controls (tests/firmware_host/machine_watch.py), so the other workers
-# cannot fail them.
+# Two workers on two cores: the real-clock tests on one, in turn, the rest beside them, the
+# longest groups first (tests/conftest.py). Three workers are faster once the suite's CPU came
+# down (88.9 s against 101.3 s, same session, quiet): the third fills the real-clock worker's
+# waits. But the first fresh clone at three failed the real-clock stage budgets (track p99
+# 2.21 ms > 2.0 on the ticks the OS left alone): two memory-heavy workers beside the loop slow
+# its tick through the shared caches, which no scheduler figure shows and the machine watch
+# cannot set aside. A test a busy machine can fail is a defect: two workers it is.
 # Bytecode is written (PYTHONDONTWRITEBYTECODE emptied): each worker and each process a test
 # starts would otherwise compile every module and rewrite every test module's asserts anew
 # (a worker's collection: 6.4 s of CPU without the cache, 2.1 s with it, here).
 test: $(STAMP)
-	PYTHONDONTWRITEBYTECODE= $(VPY) -m pytest -q -n 3 --dist loadgroup
+	PYTHONDONTWRITEBYTECODE= $(VPY) -m pytest -q -n 2 --dist loadgroup
 
 lint: $(STAMP)
 	$(VPY) -m ruff check .
