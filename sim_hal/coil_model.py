@@ -96,6 +96,25 @@ def rotating_parts(
     return b, phi, math.remainder(phase, _TWO_PI)
 
 
+def _saturated_step(
+    i_a: complex, lwc: complex, r_lw: float, vmax: float, z: complex, a_l: complex
+) -> tuple[complex, complex]:
+    """A step whose voltage would leave +-vmax, in _SAT_SUBSTEPS sub-steps with the voltage
+    V = L w_bw C + (R - L w_bw) I clipped to vmax and held over each (lwc = L w_bw C,
+    r_lw = R - L w_bw): the current and the voltage at the step's end. RT-safe."""
+    i = i_a
+    v = 0j
+    for _ in range(_SAT_SUBSTEPS):
+        v = lwc + r_lw * i
+        av = abs(v)
+        if av > vmax:
+            v *= vmax / av
+        # I' = V/Z + (I - V/Z) exp(-Z h / L), V held over the sub-step
+        i_ss = v / z
+        i = i_ss + (i - i_ss) * a_l
+    return i, v
+
+
 class AmplifierAxis:
     """One coil pair and its amplifier, as complex envelopes (see the module doc)."""
 
@@ -155,18 +174,7 @@ class AmplifierAxis:
             self.voltage_v = v1
             self.saturated = False
         else:
-            i = i0
-            v = v0
-            for _ in range(_SAT_SUBSTEPS):
-                v = lw * c + (r - lw) * i
-                av = abs(v)
-                if av > vmax:
-                    v *= vmax / av
-                # I' = V/Z + (I - V/Z) exp(-Z h / L), V held over the sub-step
-                i_ss = v / z
-                i = i_ss + (i - i_ss) * a_l
-            self.current_a = i
-            self.voltage_v = v
+            self.current_a, self.voltage_v = _saturated_step(i0, lw * c, r - lw, vmax, z, a_l)
             self.saturated = True
         ai = abs(self.current_a)
         if ai > p.i_limit_amp:
@@ -234,17 +242,7 @@ class CoilModel:
                 ax.voltage_v = v1
                 ax.saturated = False
             else:
-                i = i0
-                v = v0
-                for _ in range(_SAT_SUBSTEPS):
-                    v = lwc + r_lw * i
-                    av = abs(v)
-                    if av > vmax:
-                        v *= vmax / av
-                    # I' = V/Z + (I - V/Z) exp(-Z h / L), V held over the sub-step
-                    i_ss = v / z
-                    i = i_ss + (i - i_ss) * a_l
-                ax.voltage_v = v
+                i, ax.voltage_v = _saturated_step(i0, lwc, r_lw, vmax, z, a_l)
                 ax.saturated = True
             ai = abs(i)
             if ai > ilim:
