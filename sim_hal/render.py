@@ -77,6 +77,13 @@ class SceneFeature(Protocol):
     ) -> None: ...
 
 
+def _add_noise(src: np.ndarray, pos: np.ndarray, neg: np.ndarray, dst: np.ndarray) -> None:
+    """dst = src + pos - neg, saturating at 0 and 255 (noise split in its positive and
+    negative parts, uint8). RT-safe."""
+    cv2.add(src, pos, dst=dst)
+    cv2.subtract(dst, neg, dst=dst)
+
+
 class SwimmerRenderer:
     """Renders frames of the swimmer at a given pose. Construction is not RT-safe (~0.1 s)."""
 
@@ -256,8 +263,7 @@ class SwimmerRenderer:
             for f in self.features:
                 f.apply(img, t_s, g, bbox)
             if noisy:
-                cv2.add(img, pos, dst=img)
-                cv2.subtract(img, neg, dst=img)
+                _add_noise(img, pos, neg, img)
         else:
             # the noise goes on over the whole frame in one pass, straight from the (cached)
             # gained background; the swimmer's ROI is composited on that background apart and
@@ -267,15 +273,13 @@ class SwimmerRenderer:
                 # no pixel can saturate: the modular add is the saturating one, in one pass
                 np.add(clean, sc.noise_mod_u8[k : k + n].reshape(h_img, w_img), out=img)
             elif noisy:
-                cv2.add(clean, pos, dst=img)
-                cv2.subtract(img, neg, dst=img)
+                _add_noise(clean, pos, neg, img)
             else:
                 np.copyto(img, clean)
             if body:
                 patch = self._body_patch(clean, poses, u0, v0, u1, v1, g)
                 if noisy:
-                    cv2.add(patch, pos[v0:v1, u0:u1], dst=patch)
-                    cv2.subtract(patch, neg[v0:v1, u0:u1], dst=patch)
+                    _add_noise(patch, pos[v0:v1, u0:u1], neg[v0:v1, u0:u1], patch)
                 img[v0:v1, u0:u1] = patch
         if p.helix_pitch_mm > 0.0:
             seen = (2.0 * (mid.hb + mid.hw), 2.0 * mid.hw)

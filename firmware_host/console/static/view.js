@@ -5,6 +5,7 @@
 
 const TRAIL_N = 400; // estimate positions kept for the trail (a few seconds at 50+ Hz)
 const DRAG_MIN_PX = 6; // a drag shorter than this (screen px) is a click
+const DRAW_STEP_PX = 4; // a drawn path keeps a point every 4 image px of mouse travel
 
 export class LiveView {
   constructor(canvas, { onSelectPoint, onSelectBox, onDrawPath }) {
@@ -144,7 +145,7 @@ export class LiveView {
       this.invalidate(); // the box or the path follows the mouse
       if (this.tool === "draw") {
         const last = this.drag.points[this.drag.points.length - 1];
-        if (Math.hypot(u - last[0], v - last[1]) >= 4) this.drag.points.push([u, v]);
+        if (Math.hypot(u - last[0], v - last[1]) >= DRAW_STEP_PX) this.drag.points.push([u, v]);
       }
     });
     window.addEventListener("mouseup", (ev) => {
@@ -154,11 +155,11 @@ export class LiveView {
       this.invalidate(); // the box or the drawn stroke goes
       const moved = Math.hypot(ev.clientX - d.sx0, ev.clientY - d.sy0) >= DRAG_MIN_PX;
       if (this.tool === "draw") {
-        // the path ends where the button was let go: moves closer than 4 px to the last kept
-        // point were not kept, so the release point takes the last point's place (or is added)
+        // the path ends where the button was let go: moves closer than DRAW_STEP_PX to the
+        // last kept point were not kept, so the release point takes its place (or is added)
         const end = this.toImage(ev);
         const last = d.points[d.points.length - 1];
-        if (d.points.length >= 2 && Math.hypot(end[0] - last[0], end[1] - last[1]) < 4) {
+        if (d.points.length >= 2 && Math.hypot(end[0] - last[0], end[1] - last[1]) < DRAW_STEP_PX) {
           d.points[d.points.length - 1] = end;
         } else if (end[0] !== last[0] || end[1] !== last[1]) {
           d.points.push(end);
