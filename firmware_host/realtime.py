@@ -119,7 +119,11 @@ class RealtimeClock:
         end = self.now_ns()
         took = end - now
         self.idle_ns_total += took
-        self._idle_peak_ns = max(float(took), self._idle_peak_ns * self._decay)
+        # learned up to spin_max only: one stall inside idle (the VM paused, a long catch-up)
+        # must not make every later wait too short for it for thousands of ticks
+        self._idle_peak_ns = max(
+            float(min(took, self.spin_max_ns)), self._idle_peak_ns * self._decay
+        )
         self.idle_lead_ns = min(self.spin_max_ns, int(self._guard * self._idle_peak_ns))
         return end
 

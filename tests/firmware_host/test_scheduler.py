@@ -241,3 +241,20 @@ def test_the_scheduler_lends_its_waits_to_idle_work_only_when_given_it():
     s = Scheduler(FakeClock(0), PERIOD)  # a clock without idle work: sleep_until(t) as ever
     s.start()
     s.wait_next()
+
+
+def test_one_stall_inside_idle_work_does_not_shut_it_out_of_later_waits():
+    ft = FakeTime([40 * US] * 300)
+    clk = RealtimeClock(50 * US, 2000 * US, time_ns=ft.time_ns, sleep_s=ft.sleep_s)
+    took = [300 * US] * 300
+    took[5] = 50_000 * US  # the machine stalled 50 ms inside one idle
+
+    def idle():
+        ft.t += took.pop(0)
+
+    t = 0
+    for _ in range(300):
+        t = max(t + PERIOD, ft.t + PERIOD)  # the next deadline after the stall
+        clk.sleep_until(t, idle)
+    assert clk.idle_skipped == 0  # every later wait still had room for it
+    assert clk.idle_lead_ns <= clk.spin_max_ns
