@@ -31,13 +31,16 @@ RUNNING = STATE_NAMES.index("RUNNING")
 SAFE = STATE_NAMES.index("SAFE")
 
 # Every watchdog limit but the one a test is about is widened, so that a stall of the shared
-# (virtual) machine cannot end a real-clock run before the fault under test does.
+# (virtual) machine cannot end a real-clock run before the fault under test does: to 10 s,
+# since 1 s was not enough once (session 5, a fresh-clone make test: the render process got
+# no CPU for 1.06 s while the VM held the other CPU, and the 20 s timing run ended SAFE on
+# a camera timeout).
 WIDE = [
-    "safety.camera_timeout_s=1.0",
-    "safety.stale_frame_s=1.0",
-    "safety.lost_timeout_s=1.0",
-    "safety.tick_hard_limit_ms=1000",
-    "safety.max_miss_streak=1000",
+    "safety.camera_timeout_s=10",
+    "safety.stale_frame_s=10",
+    "safety.lost_timeout_s=10",
+    "safety.tick_hard_limit_ms=10000",
+    "safety.max_miss_streak=10000",
 ]
 
 # kind -> (FaultyCamera kind, its keyword arguments, config overrides, words in the reason)
