@@ -18,6 +18,7 @@ from firmware_host.console.app import ConsoleLink
 from firmware_host.console.validate import Limits
 from firmware_host.ticklog import IDX, N_FIELDS
 from tests.firmware_host.console.aio import run
+from tests.firmware_host.fault_runs import WIDE
 
 T = 10.0  # s: the longest wait for anything
 
@@ -103,9 +104,12 @@ def test_console_run_on_the_sim_starts_on_command_and_ctrl_c_stops_both(tmp_path
     import subprocess
     import sys
 
+    # the watchdog's wall-clock limits widened (WIDE): a stall of the shared machine must
+    # not end the run before Ctrl-C does; the lifecycle is under test, not the watchdog
+    wide = [a for w in WIDE for a in ("--set", w)]
     proc = subprocess.Popen(
         [sys.executable, "-m", "firmware_host", "console", "--config", "configs/sim.toml",
-         "--port", "0", "--out", str(tmp_path), "--duration", "60"],
+         "--port", "0", "--out", str(tmp_path), "--duration", "60", *wide],
         stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
