@@ -6,6 +6,12 @@
 const TRAIL_N = 400; // estimate positions kept for the trail (a few seconds at 50+ Hz)
 const DRAG_MIN_PX = 6; // a drag shorter than this (screen px) is a click
 const DRAW_STEP_PX = 4; // a drawn path keeps a point every 4 image px of mouse travel
+// Telemetry (60 Hz from the server) redraws the view no sooner than this after its last
+// draw. A frame (10-20 fps) is drawn as soon as it is decoded, with the newest telemetry
+// over it: while frames come, the overlays move with the image they are drawn on; on a
+// frozen frame (or none) they move at 10 Hz, as the status panel. Each redraw is a
+// software-rendered canvas frame in Chromium (~10 ms of CPU), beside the loop on the lab PC.
+const TICK_REDRAW_MS = 100;
 
 export class LiveView {
   constructor(canvas, { onSelectPoint, onSelectBox, onDrawPath }) {
@@ -25,6 +31,8 @@ export class LiveView {
     this.decoding = false;
     this.nextBlob = null;
     this._raf = 0; // the animation frame asked for, 0 if none
+    this._tickTimer = 0; // a telemetry redraw waiting for TICK_REDRAW_MS to pass, 0 if none
+    this._lastDrawMs = -Infinity;
     this._drawAfterDecode = false;
     this._bindMouse();
     // the canvas follows its CSS box: a resized window redraws even when nothing else moves
@@ -48,6 +56,21 @@ export class LiveView {
       this._raf = 0;
       this.draw();
     });
+  }
+
+  // Redraw for new telemetry: at once if the last draw is TICK_REDRAW_MS old, else when it
+  // is (or earlier, with the next frame, drag or path: each draw shows the newest tick).
+  invalidateTick() {
+    if (this._raf || this._tickTimer) return;
+    const waitMs = this._lastDrawMs + TICK_REDRAW_MS - performance.now();
+    if (waitMs <= 0) {
+      this.invalidate();
+      return;
+    }
+    this._tickTimer = setTimeout(() => {
+      this._tickTimer = 0;
+      this.invalidate();
+    }, waitMs);
   }
 
   setImageSize(w, h) {
@@ -92,7 +115,7 @@ export class LiveView {
 
   setTick(t) {
     this.tick = t;
-    this.invalidate();
+    this.invalidateTick();
     if (Number.isFinite(t.est_u_px) && Number.isFinite(t.est_v_px)) {
       this.trail.push([t.est_u_px, t.est_v_px]);
       if (this.trail.length > TRAIL_N) this.trail.splice(0, this.trail.length - TRAIL_N);
@@ -176,6 +199,11 @@ export class LiveView {
   }
 
   draw() {
+    this._lastDrawMs = performance.now();
+    if (this._tickTimer) {
+      clearTimeout(this._tickTimer); // this draw shows the newest telemetry already
+      this._tickTimer = 0;
+    }
     const { s, ox, oy, dpr } = this._fit();
     const g = this.ctx;
     const P = (u, v) => [ox + s * u, oy + s * v];
