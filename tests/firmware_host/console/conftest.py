@@ -35,6 +35,18 @@ INSTALL_HINT = (
 )
 
 
+# Playwright's wait_for_function runs its predicate at every animation frame unless given a
+# polling interval: each wait would keep Chromium producing (and the test's node driver
+# following) 60 frames a second. Every wait of these tests polls at this interval instead.
+POLL_MS = 20
+
+
+def wait_js(page, expression: str, arg=None, timeout: float | None = None):
+    """page.wait_for_function(expression, arg=arg, timeout=timeout [ms]), polled every
+    POLL_MS: the JS handle of the first truthy value."""
+    return page.wait_for_function(expression, arg=arg, timeout=timeout, polling=POLL_MS)
+
+
 def chromium_path() -> str | None:
     """$CHROMIUM if set (and there), else Debian's /usr/bin/chromium, else chromium on PATH."""
     if "CHROMIUM" in os.environ:

@@ -9,6 +9,7 @@ import math
 
 import pytest
 
+from tests.firmware_host.console.conftest import wait_js
 from tests.firmware_host.console.fake_server import CONFIG, FakeConsoleServer
 
 pytestmark = pytest.mark.browser
@@ -33,7 +34,7 @@ def page(fake, browser):
     ctx.set_default_timeout(15_000)  # an upper bound for a loaded machine, never a wait
     pg = ctx.new_page()
     pg.goto(fake.url)
-    pg.wait_for_function("window.__consoleTest && window.__consoleTest.state().role === 'control'")
+    wait_js(pg, "window.__consoleTest && window.__consoleTest.state().role === 'control'")
     yield pg
     ctx.close()
 
@@ -65,21 +66,22 @@ def console(fake, page):
     page.uncheck("#manual")  # sends MANUAL 0 if the last test left manual on
     page.check("input[name=tool][value=select]")
     seq = last_seq(page)  # answered before the server forgets the commands
-    page.wait_for_function(
-        "s => s === 0 || window.__consoleTest.state().acks.some(a => a.seq === s)", arg=seq
+    wait_js(
+        page, "s => s === 0 || window.__consoleTest.state().acks.some(a => a.seq === s)", arg=seq
     )
     gen = fake.reset(keep_clients=True)
     page.evaluate("s => { window.__seq0 = s; }", seq)  # wait_sent counts what follows
-    page.wait_for_function("g => (window.__consoleTest.state().tick || {}).test_gen === g", arg=gen)
+    wait_js(page, "g => (window.__consoleTest.state().tick || {}).test_gen === g", arg=gen)
     # a frame shown after the reset: frames flow (the page was never reloaded, and so had
     # shown frames long before)
     shown = page.evaluate("window.__consoleTest.state().framesShown")
-    page.wait_for_function("n => window.__consoleTest.state().framesShown >= n + 1", arg=shown)
+    wait_js(page, "n => window.__consoleTest.state().framesShown >= n + 1", arg=shown)
     # the status panel shows the reset telemetry (it redraws at 10 Hz)
-    page.wait_for_function(
+    wait_js(
+        page,
         "document.getElementById('state').textContent === 'RUNNING'"
         " && document.getElementById('lost').hidden"
-        " && document.getElementById('safepanel').hidden"
+        " && document.getElementById('safepanel').hidden",
     )
     return page
 
@@ -87,7 +89,8 @@ def console(fake, page):
 def wait_sent(fake, page, kind, n=1):
     """Wait until the server holds n commands of this kind (sent since the test began);
     return them."""
-    page.wait_for_function(
+    wait_js(
+        page,
         """([k, n]) => window.__consoleTest.state().sent.filter(
              s => s.kind === k && s.seq > (window.__seq0 || 0)).length >= n""",
         arg=[kind, n],
@@ -113,7 +116,7 @@ def canvas_point(page, u_px, v_px):
 def test_page_loads_shows_frames_status_and_plots(console):
     st = console.evaluate("window.__consoleTest.state()")
     assert st["connected"] and st["framesShown"] >= 2
-    console.wait_for_function("document.getElementById('s_b').textContent === '60.0 G'")
+    wait_js(console, "document.getElementById('s_b').textContent === '60.0 G'")
     assert console.inner_text("#state") == "RUNNING"
     assert console.inner_text("#i_x") == "1.000"
     assert console.inner_text("#se_z") == "-0.210"
@@ -250,7 +253,7 @@ def test_manual_mode_by_keys(console, fake):
     console.keyboard.up("ArrowUp")
     console.keyboard.up("ArrowRight")
     want_b = CONFIG["b_min_gauss"] + 5
-    console.wait_for_function("b => window.__consoleTest.state().manual.b === b", arg=want_b)
+    wait_js(console, "b => window.__consoleTest.state().manual.b === b", arg=want_b)
     n0 = len(_manual_inputs(fake))
     wait_sent(fake, console, "MANUAL_INPUT", n0 + 2)
     b, d, f, held = _manual_inputs(fake)[-1]
@@ -258,7 +261,7 @@ def test_manual_mode_by_keys(console, fake):
     assert d == pytest.approx(-math.pi / 4, abs=1e-3)
     for _ in range(10):  # S steps down and never below zero
         console.keyboard.press("KeyS")
-    console.wait_for_function("window.__consoleTest.state().manual.b === 0")
+    wait_js(console, "window.__consoleTest.state().manual.b === 0")
     # arrows steer only in manual mode; outside it they send nothing
     console.uncheck("#manual")
     wait_sent(fake, console, "MANUAL", 2)
@@ -283,11 +286,11 @@ navigator.getGamepads = () => [{
 def test_manual_mode_by_gamepad_with_dead_man(console, fake):
     page = console
     page.evaluate(GAMEPAD_STUB)  # a pad plugged in: the page reads it from now on
-    page.wait_for_function("window.__consoleTest.state().manual.source === 'pad: stub pad'")
+    wait_js(page, "window.__consoleTest.state().manual.source === 'pad: stub pad'")
     page.check("#manual")
     # stick fully down-left, dead-man held: B = b_max, direction 135 deg (image y down)
     page.evaluate("() => { window.__pad.axes = [-0.7071, 0.7071, 0, 0]; window.__pad.a = true; }")
-    page.wait_for_function("window.__consoleTest.state().manual.deadMan === true")
+    wait_js(page, "window.__consoleTest.state().manual.deadMan === true")
     n0 = len(_manual_inputs(fake))
     wait_sent(fake, page, "MANUAL_INPUT", n0 + 2)
     b, d, _f, held = _manual_inputs(fake)[-1]
@@ -296,7 +299,7 @@ def test_manual_mode_by_gamepad_with_dead_man(console, fake):
     assert page.inner_text("#man_src") == "pad: stub pad"
     # dead-man released: the page asks for no field, whatever the stick says
     page.evaluate("() => { window.__pad.a = false; }")
-    page.wait_for_function("window.__consoleTest.state().manual.deadMan === false")
+    wait_js(page, "window.__consoleTest.state().manual.deadMan === false")
     n1 = len(_manual_inputs(fake))
     wait_sent(fake, page, "MANUAL_INPUT", n1 + 2)
     b, _d, _f, held = _manual_inputs(fake)[-1]
@@ -320,8 +323,8 @@ def test_heartbeat_and_its_loss(console, fake):
 
 def test_second_client_is_view_only_but_may_estop(console, fake, new_page):
     viewer = new_page(fake.url)
-    viewer.wait_for_function("window.__consoleTest && window.__consoleTest.state().connected")
-    viewer.wait_for_function("window.__consoleTest.state().framesShown >= 1")
+    wait_js(viewer, "window.__consoleTest && window.__consoleTest.state().connected")
+    wait_js(viewer, "window.__consoleTest.state().framesShown >= 1")
     assert viewer.inner_text("#role") == "view only"
     for sel in ["#start", "#pause", "#stop", "#setpath", "#pathfile", "#manual", "#record"]:
         assert viewer.locator(sel).is_disabled(), sel
@@ -329,13 +332,11 @@ def test_second_client_is_view_only_but_may_estop(console, fake, new_page):
         "getComputedStyle(document.querySelector('fieldset[disabled]'), '::after').content"
     )
     # the viewer sees the same status as the controller
-    viewer.wait_for_function("document.getElementById('s_b').textContent === '60.0 G'")
+    wait_js(viewer, "document.getElementById('s_b').textContent === '60.0 G'")
     # it sends no heartbeat, but anyone watching may stop the coils
     assert viewer.locator("#estop").is_enabled()
     viewer.keyboard.press("Space")
-    viewer.wait_for_function(
-        "window.__consoleTest.state().acks.some(a => a.kind === 'ESTOP' && a.ok)"
-    )
+    wait_js(viewer, "window.__consoleTest.state().acks.some(a => a.kind === 'ESTOP' && a.ok)")
     assert viewer.evaluate("window.__consoleTest.state().sent.every(s => s.kind === 'ESTOP')")
 
 

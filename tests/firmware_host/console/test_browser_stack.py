@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from firmware_host.ticklog import STATE_NAMES
-from tests.firmware_host.console.conftest import ARTIFACTS
+from tests.firmware_host.console.conftest import ARTIFACTS, wait_js
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -135,12 +135,13 @@ def op(stack, browser):
     ctx.set_default_timeout(15_000)  # an upper bound for a loaded machine, never a wait
     page = ctx.new_page()
     page.goto(stack.url)
-    page.wait_for_function(
+    wait_js(
+        page,
         "window.__consoleTest && window.__consoleTest.state().role === 'control'",
         timeout=LONG_S * 1000,
     )
-    page.wait_for_function("window.__consoleTest.state().framesShown >= 2", timeout=LONG_S * 1000)
-    page.wait_for_function("window.__consoleTest.state().tick !== null")
+    wait_js(page, "window.__consoleTest.state().framesShown >= 2", timeout=LONG_S * 1000)
+    wait_js(page, "window.__consoleTest.state().tick !== null")
     yield page
     ctx.close()
 
@@ -151,10 +152,10 @@ def tick(page) -> dict:
 
 def wait_tick(page, cond_js: str, timeout_s: float = LONG_S) -> dict:
     """Wait until the newest telemetry satisfies cond_js (a JS expression of `t`)."""
-    page.wait_for_function(
+    wait_js(
+        page,
         f"(() => {{ const t = window.__consoleTest.state().tick; return t && ({cond_js}); }})()",
         timeout=timeout_s * 1000,
-        polling=20,
     )
     return tick(page)
 
@@ -168,14 +169,16 @@ def command(page, selector_or_key: str, kind: str, timeout_s: float = LONG_S) ->
         page.keyboard.press(selector_or_key[4:])
     else:
         page.click(selector_or_key)
-    page.wait_for_function(
+    wait_js(
+        page,
         "([k, n]) => window.__consoleTest.state().sent.filter(s => s.kind === k).length > n",
         arg=[kind, n],
     )
     seq = page.evaluate(
         "k => window.__consoleTest.state().sent.filter(s => s.kind === k).pop().seq", kind
     )
-    page.wait_for_function(
+    wait_js(
+        page,
         "s => window.__consoleTest.state().acks.some(a => a.seq === s)",
         arg=seq,
         timeout=timeout_s * 1000,
@@ -194,7 +197,8 @@ def last_seq(page) -> int:
 
 def wait_ack(page, kind: str, after_seq: int, timeout_s: float = LONG_S) -> dict:
     """The ack of the first command of this kind sent after the one with seq after_seq."""
-    return page.wait_for_function(
+    return wait_js(
+        page,
         "([k, s]) => window.__consoleTest.state().acks.find(a => a.kind === k && a.seq > s)",
         arg=[kind, after_seq],
         timeout=timeout_s * 1000,
@@ -263,12 +267,12 @@ def ensure_tracked(page) -> dict:
 
 
 def test_page_loads_and_shows_frames_of_a_run_whose_acquisition_failed(op, stack):
-    op.wait_for_function("window.__consoleTest.state().framesShown >= 10")
+    wait_js(op, "window.__consoleTest.state().framesShown >= 10")
     t = wait_tick(op, "t.state === 'ARMED' && Number.isFinite(t.true_x_mm)")
     assert t["b_gauss"] == 0 and t["i_x_amp"] == 0
     assert "acquisition left to the operator" in stack.events()
     assert "acquired swimmer" not in stack.events()
-    op.wait_for_function("document.getElementById('state').textContent === 'ARMED'")
+    wait_js(op, "document.getElementById('state').textContent === 'ARMED'")
 
 
 def test_foreign_origin_is_refused(stack, browser):
@@ -304,7 +308,8 @@ def test_bad_commands_answered_with_an_error_and_nothing_applied(op, stack):
     for k in range(1, 11):
         op.mouse.move(*screen_xy(op, W / 2 + k * 30, H / 2 + k * 24))
     op.mouse.up()
-    op.wait_for_function(
+    wait_js(
+        op,
         "n => window.__consoleTest.state().acks.some(a => a.kind === 'SET_PATH' && !a.ok)",
         arg=path_before,
     )
@@ -319,8 +324,8 @@ def test_bad_commands_answered_with_an_error_and_nothing_applied(op, stack):
 
 def test_click_on_the_swimmer_then_it_is_tracked(op, stack):
     select_swimmer(op)
-    ack = op.wait_for_function(
-        "window.__consoleTest.state().acks.find(a => a.kind === 'SELECT_POINT')"
+    ack = wait_js(
+        op, "window.__consoleTest.state().acks.find(a => a.kind === 'SELECT_POINT')"
     ).json_value()
     assert ack["ok"], ack["message"]
     t = wait_tick(op, "t.lost === 0 && Number.isFinite(t.meas_x_mm)")
@@ -404,7 +409,7 @@ def test_estop_during_a_run_zeroes_the_coils_in_the_same_tick(op, stack):
     assert n <= first_due, (t_post, first_due, n)
     # the page shows the reason; re-arm only through the dialog that repeats it
     op.wait_for_selector("#safepanel", state="visible")
-    op.wait_for_function("document.getElementById('safereason').textContent === 'operator e-stop'")
+    wait_js(op, "document.getElementById('safereason').textContent === 'operator e-stop'")
     op.click("#rearm")
     assert op.inner_text("#rearmreason") == "operator e-stop"
     ack = command(op, "#rearmok", "REARM")
@@ -447,7 +452,7 @@ navigator.getGamepads = () => [{
 def test_manual_mode_by_gamepad_with_dead_man(op):
     page = op  # a pad plugged into the operator's computer: the page reads it from now on
     page.evaluate(GAMEPAD_STUB)
-    page.wait_for_function("window.__consoleTest.state().manual.source === 'pad: stub pad'")
+    wait_js(page, "window.__consoleTest.state().manual.source === 'pad: stub pad'")
     page.check("#manual")  # the loop keeps manual on; this page says so too
     wait_tick(page, "t.state === 'RUNNING' && t.phase === 'manual'")
     # stick half right (past the dead zone), dead-man held
