@@ -58,6 +58,9 @@ SETS = [
     # 10 frames a second to the page instead of 20: no test here is about the frame rate,
     # and each frame is a JPEG encoded by the server and decoded and drawn by Chromium
     "run.console_frame_hz=10",
+    # no figures at the end of the run (Ctrl-C): no test reads them, and drawing them took
+    # the stack ~1.4 s to stop
+    "run.plots=false",
 ]
 LONG_S = 90.0  # upper bound of any wait on the live loop (a loaded machine), never a pause
 
