@@ -104,13 +104,19 @@ def wait_sent(fake, page, kind, n=1):
     raise AssertionError(f"server got {len(fake.sent(kind))} {kind}, wanted {n}")
 
 
-def canvas_point(page, u_px, v_px):
-    """Screen point of image pixel (u, v) on the live view (the image is scaled to fit)."""
+def canvas_map(page):
+    """(u, v) image px -> screen point on the live view (the image is scaled to fit), for the
+    view's box now: read once for a whole stroke (each read is a round trip to the page)."""
     box = page.locator("#view").bounding_box()
     s = min(box["width"] / W, box["height"] / H)
     ox = (box["width"] - s * W) / 2
     oy = (box["height"] - s * H) / 2
-    return box["x"] + ox + s * u_px, box["y"] + oy + s * v_px
+    return lambda u_px, v_px: (box["x"] + ox + s * u_px, box["y"] + oy + s * v_px)
+
+
+def canvas_point(page, u_px, v_px):
+    """Screen point of image pixel (u, v) on the live view."""
+    return canvas_map(page)(u_px, v_px)
 
 
 def test_page_loads_shows_frames_status_and_plots(console):
@@ -143,8 +149,9 @@ def test_drag_box_on_frozen_frame_selects_that_box(console, fake):
     console.check("#freeze")
     console.wait_for_selector("#frozenbadge", state="visible")
     shown = console.evaluate("window.__consoleTest.state().framesShown")
-    x0, y0 = canvas_point(console, 100, 120)
-    x1, y1 = canvas_point(console, 160, 150)
+    to_screen = canvas_map(console)
+    x0, y0 = to_screen(100, 120)
+    x1, y1 = to_screen(160, 150)
     console.mouse.move(x0, y0)
     console.mouse.down()
     console.mouse.move(x1, y1, steps=5)
@@ -160,14 +167,15 @@ def test_drag_box_on_frozen_frame_selects_that_box(console, fake):
 def test_drawn_path_sent_as_image_points(console, fake):
     console.check("input[name=tool][value=draw]")
     pts = [(200 + 100 * math.cos(a / 10), 256 + 100 * math.sin(a / 10)) for a in range(0, 40)]
-    console.mouse.move(*canvas_point(console, *pts[0]))
+    to_screen = canvas_map(console)
+    console.mouse.move(*to_screen(*pts[0]))
     console.mouse.down()
     for p in pts[1:]:
-        console.mouse.move(*canvas_point(console, *p))
+        console.mouse.move(*to_screen(*p))
     # let go 3.5 px further along the arc: closer than the 4 px between kept points, and yet
     # the path ends there (it once ended at the last kept point, up to 4 px short)
     end = (200 + 100 * math.cos(3.935), 256 + 100 * math.sin(3.935))
-    console.mouse.move(*canvas_point(console, *end))
+    console.mouse.move(*to_screen(*end))
     console.mouse.up()
     (cmd,) = wait_sent(fake, console, "SET_PATH")
     assert cmd["name"] == "drawn"

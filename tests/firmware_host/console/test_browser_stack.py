@@ -208,11 +208,17 @@ def wait_ack(page, kind: str, after_seq: int, timeout_s: float = LONG_S) -> dict
     ).json_value()
 
 
-def screen_xy(page, u_px: float, v_px: float) -> tuple[float, float]:
+def screen_map(page):
+    """(u, v) image px -> screen point on the live view, for the view's box now: read once
+    for a whole stroke (each read is a round trip to the page)."""
     box = page.locator("#view").bounding_box()
     s = min(box["width"] / W, box["height"] / H)
     ox, oy = (box["width"] - s * W) / 2, (box["height"] - s * H) / 2
-    return box["x"] + ox + s * u_px, box["y"] + oy + s * v_px
+    return lambda u_px, v_px: (box["x"] + ox + s * u_px, box["y"] + oy + s * v_px)
+
+
+def screen_xy(page, u_px: float, v_px: float) -> tuple[float, float]:
+    return screen_map(page)(u_px, v_px)
 
 
 def to_px(x_mm: float, y_mm: float) -> tuple[float, float]:
@@ -306,10 +312,11 @@ def test_bad_commands_answered_with_an_error_and_nothing_applied(op, stack):
     # a path drawn off the dish: refused by the server, the path stays
     path_before = op.evaluate("window.__consoleTest.state().sent.length")
     op.check("input[name=tool][value=draw]")
-    op.mouse.move(*screen_xy(op, W / 2, H / 2))
+    to_screen = screen_map(op)
+    op.mouse.move(*to_screen(W / 2, H / 2))
     op.mouse.down()
     for k in range(1, 11):
-        op.mouse.move(*screen_xy(op, W / 2 + k * 30, H / 2 + k * 24))
+        op.mouse.move(*to_screen(W / 2 + k * 30, H / 2 + k * 24))
     op.mouse.up()
     wait_js(
         op,
@@ -340,10 +347,11 @@ def test_click_on_the_swimmer_then_it_is_tracked(op, stack):
 
 def _draw(page, pts_px):
     page.check("input[name=tool][value=draw]")
-    page.mouse.move(*screen_xy(page, *pts_px[0]))
+    to_screen = screen_map(page)
+    page.mouse.move(*to_screen(*pts_px[0]))
     page.mouse.down()
     for p in pts_px[1:]:
-        page.mouse.move(*screen_xy(page, *p), steps=3)
+        page.mouse.move(*to_screen(*p), steps=3)
     page.mouse.up()
     page.check("input[name=tool][value=select]")
 
