@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import selectors
 import signal
 import subprocess
@@ -62,6 +63,7 @@ SETS = [
     # the stack ~1.4 s to stop
     "run.plots=false",
 ]
+SCREENSHOT_ENV = "CONSOLE_SCREENSHOT"  # =1: the mid-run screenshot (artifacts/console_midrun.png)
 LONG_S = 90.0  # upper bound of any wait on the live loop (a loaded machine), never a pause
 
 
@@ -393,10 +395,13 @@ def test_estop_during_a_run_zeroes_the_coils_in_the_same_tick(op, stack):
     ack = command(op, "#start", "START")
     assert ack["ok"], ack["message"]
     t = wait_tick(op, "t.state === 'RUNNING' && t.b_gauss > 0 && Math.abs(t.i_x_amp) > 0")
-    # the console mid-run (docs/console.png is one of these): a second of path, trail, plots
-    wait_tick(op, f"t.tick >= {t['tick'] + 100} && t.b_gauss > 0")
-    ARTIFACTS.mkdir(exist_ok=True)
-    op.screenshot(path=str(ARTIFACTS / "console_midrun.png"), full_page=True)
+    if os.environ.get(SCREENSHOT_ENV):
+        # the console mid-run (docs/console.png is one of these): a second of path, trail,
+        # plots. On request only: nothing reads it, and the second of run it waits for costs
+        # every process of the stack (~1.5 CPU s with the screenshot)
+        wait_tick(op, f"t.tick >= {t['tick'] + 100} && t.b_gauss > 0")
+        ARTIFACTS.mkdir(exist_ok=True)
+        op.screenshot(path=str(ARTIFACTS / "console_midrun.png"), full_page=True)
     ack = command(op, "key:Space", "ESTOP")
     assert ack["ok"], ack["message"]
     n = ack["tick"]
