@@ -105,7 +105,9 @@ def test_console_run_on_the_sim_starts_on_command_and_ctrl_c_stops_both(tmp_path
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "firmware_host", "console", "--config", "configs/sim.toml",
-         "--port", "0", "--out", str(tmp_path), "--duration", "60"],
+         "--port", "0", "--out", str(tmp_path), "--duration", "60",
+         # no figures after Ctrl-C: none is checked here, and they cost ~1.1 s of CPU
+         "--set", "run.plots=false"],
         stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
