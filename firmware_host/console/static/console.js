@@ -313,6 +313,8 @@ window.__consoleTest = {
     role: st.role,
     connected: conn.open,
     framesShown: view.framesShown,
+    draws: view.draws,
+    nowMs: performance.now(),
     framesIn: st.framesIn,
     ticksIn: st.ticksIn,
     tick: st.tick,

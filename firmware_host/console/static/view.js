@@ -28,6 +28,7 @@ export class LiveView {
     this.trail = [];
     this.drag = null; // {u0, v0, u, v, sx0, sy0, points}
     this.framesShown = 0;
+    this.draws = 0; // redraws of the view (the tests count them)
     this.decoding = false;
     this.nextBlob = null;
     this._raf = 0; // the animation frame asked for, 0 if none
@@ -199,6 +200,7 @@ export class LiveView {
   }
 
   draw() {
+    this.draws++;
     this._lastDrawMs = performance.now();
     if (this._tickTimer) {
       clearTimeout(this._tickTimer); // this draw shows the newest telemetry already

@@ -164,6 +164,27 @@ def test_drag_box_on_frozen_frame_selects_that_box(console, fake):
     assert console.evaluate("window.__consoleTest.state().framesShown") == shown
 
 
+def test_frozen_view_follows_the_telemetry_redrawn_at_most_every_100_ms(console, fake):
+    """On a frozen frame the overlays still move with the telemetry (20 messages a second
+    here, 60 from the real server), redrawn no sooner than 100 ms after the last redraw:
+    each is a software-rendered frame in Chromium, beside the loop."""
+    console.check("#freeze")
+    console.wait_for_selector("#frozenbadge", state="visible")
+    st0 = console.evaluate("window.__consoleTest.state()")
+    # ten messages later, and at least one redraw for them (a loaded machine: later, not more)
+    wait_js(
+        console,
+        "([n, d]) => window.__consoleTest.state().ticksIn >= n + 10"
+        " && window.__consoleTest.state().draws > d",
+        arg=[st0["ticksIn"], st0["draws"]],
+    )
+    st1 = console.evaluate("window.__consoleTest.state()")
+    draws = st1["draws"] - st0["draws"]
+    elapsed_ms = st1["nowMs"] - st0["nowMs"]
+    # redraws 100 ms apart or more: at most one per 100 ms of the window, plus its first
+    assert draws <= elapsed_ms / 100 + 1, (draws, elapsed_ms, st1["ticksIn"] - st0["ticksIn"])
+
+
 def test_drawn_path_sent_as_image_points(console, fake):
     console.check("input[name=tool][value=draw]")
     pts = [(200 + 100 * math.cos(a / 10), 256 + 100 * math.sin(a / 10)) for a in range(0, 40)]
