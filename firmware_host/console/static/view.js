@@ -16,7 +16,9 @@ const TICK_REDRAW_MS = 100;
 export class LiveView {
   constructor(canvas, { onSelectPoint, onSelectBox, onDrawPath }) {
     this.canvas = canvas;
-    this.ctx = canvas.getContext("2d");
+    // opaque: every draw fills the whole canvas first, so the compositor need not blend it
+    // with the page under it (software compositing: ~10 % of the page's CPU)
+    this.ctx = canvas.getContext("2d", { alpha: false });
     this.cb = { onSelectPoint, onSelectBox, onDrawPath };
     this.imageW = 1280;
     this.imageH = 1024;
