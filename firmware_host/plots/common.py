@@ -22,6 +22,10 @@ MAX_POINTS = 200_000  # ticks per line or histogram drawn
 DPI = 100
 TURN = PHASE_NAMES.index("turn")
 DEFAULT_CORNER_RAD = math.radians(45.0)  # servo.corner_angle_rad's default
+# Every title at the top of its axes, given (set_title(..., y=TITLE_Y)): matplotlib would
+# otherwise place it at draw time from the tight boxes of the axes' tick labels, a third of
+# a figure's drawing time, to put it where it is anyway (no axes has ticks on top)
+TITLE_Y = 1.0
 
 
 class Every:

@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 
 from firmware_host.path_distance import for_path
 from firmware_host.plots.common import (
+    TITLE_Y,
     TURN,
     Every,
     RunInfo,
@@ -48,7 +49,7 @@ def errors_figure(ticks, path, info: RunInfo) -> Figure:
             label=f"{which} position: rmsd {rms:.3f} mm")  # fmt: skip
     a1.set_ylim(bottom=0.0)
     a1.set_ylabel("displacement error (mm)")
-    a1.set_title("(a) distance to the desired path", fontsize=10, loc="left")
+    a1.set_title("(a) distance to the desired path", fontsize=10, loc="left", y=TITLE_Y)
     a1.grid(alpha=0.3)
     a1.legend(fontsize=8, loc="upper right")
 
@@ -66,7 +67,7 @@ def errors_figure(ticks, path, info: RunInfo) -> Figure:
     a2.set_ylim(-lim, lim)
     a2.set_ylabel("heading error (deg)")
     a2.set_xlabel("time (s)")
-    a2.set_title("(b) desired heading - heading", fontsize=10, loc="left")
+    a2.set_title("(b) desired heading - heading", fontsize=10, loc="left", y=TITLE_Y)
     a2.grid(alpha=0.3)
     a2.legend(fontsize=8, loc="upper right", ncol=3)
     fig.suptitle(f'Path "{path.name}": errors over time', fontsize=11)

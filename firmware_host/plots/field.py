@@ -11,7 +11,15 @@ from __future__ import annotations
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
-from firmware_host.plots.common import Every, RunInfo, new_figure, shade_turns, time_s, wrap_deg
+from firmware_host.plots.common import (
+    TITLE_Y,
+    Every,
+    RunInfo,
+    new_figure,
+    shade_turns,
+    time_s,
+    wrap_deg,
+)
 
 AXES = ("x", "y", "z")
 PANELS = (
@@ -62,7 +70,7 @@ def field_figure(ticks, info: RunInfo, title: str = "") -> Figure:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     for ax, what in zip(axs, PANELS, strict=True):
-        ax.set_title(what, fontsize=9, loc="left", pad=3)
+        ax.set_title(what, fontsize=9, loc="left", pad=3, y=TITLE_Y)
     fig.suptitle(title or "Field and coils", fontsize=11)
     return fig
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from firmware_host.plots.common import Every, new_figure
+from firmware_host.plots.common import TITLE_Y, Every, new_figure
 from firmware_host.ticklog import STAGES
 
 BINS = 80
@@ -40,7 +40,7 @@ def timing_figure(timing) -> Figure:
         ax.set_yscale("log")
     ax.set_xlabel("latency (ms, wall clock, log scale)")
     ax.set_ylabel("ticks (count)")
-    ax.set_title(f"Stage latencies, {timing.n} ticks")
+    ax.set_title(f"Stage latencies, {timing.n} ticks", y=TITLE_Y)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.grid(alpha=0.3)

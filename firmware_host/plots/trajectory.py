@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from firmware_host.path_distance import for_path
-from firmware_host.plots.common import TURN, Every, RunInfo, new_figure, position
+from firmware_host.plots.common import TITLE_Y, TURN, Every, RunInfo, new_figure, position
 
 LETTER_STROKE_MM = 3.0  # the target letter's stroke: about the swimmer's body width
 N_ARROWS = 6
@@ -84,7 +84,7 @@ def trajectory_figure(ticks, path, info: RunInfo) -> Figure:
                 label="end")  # fmt: skip
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm, down the image)")
-    ax.set_title(f'Path "{path.name}": desired, estimated and true', fontsize=11)
+    ax.set_title(f'Path "{path.name}": desired, estimated and true', fontsize=11, y=TITLE_Y)
     ax.grid(alpha=0.2)
 
     err = fig.add_axes(ERR_RECT)
@@ -167,7 +167,7 @@ def _error_panel(ax, t, path, corners, x, y, ex, ey, which, traj_pt_per_mm) -> N
     ax.set_ylim(0.0, top)
     ax.set_xlim(0.0, max(path.length_mm, float(np.nanmax(s)) if np.isfinite(s).any() else 0.0))
     mag = (ERR_RECT[3] * FIG_IN[1] * 72.0 / top) / traj_pt_per_mm  # the y scale against panel 1's
-    ax.set_title(f"error along the path (y magnified x{mag:.0f})", fontsize=10)
+    ax.set_title(f"error along the path (y magnified x{mag:.0f})", fontsize=10, y=TITLE_Y)
     ax.set_xlabel("arc length along the path s (mm)")
     ax.set_ylabel("distance to the desired path (mm)")
     ax.grid(alpha=0.3)
@@ -195,5 +195,5 @@ def _zoom_panel(ax, main, line, x, y, ex, ey, which, worst) -> None:
     ax.set_xlabel("x (mm)", fontsize=8, labelpad=1)
     ax.set_ylabel("y (mm)", fontsize=8, labelpad=1)
     ax.tick_params(labelsize=7)
-    ax.set_title(f"zoom: largest error, +-{half:.2g} mm", fontsize=9)
+    ax.set_title(f"zoom: largest error, +-{half:.2g} mm", fontsize=9, y=TITLE_Y)
     main.indicate_inset_zoom(ax, edgecolor="0.2", alpha=0.8)
