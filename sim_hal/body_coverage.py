@@ -13,14 +13,19 @@ on the ROI only, no Python loop over pixels.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
+# Pixel coordinates 0 .. 8192 (the largest image SimCameraParams allows), exact in float32: an
+# ROI's are a slice of it, not a new arange per frame.
+_COORD_F32 = np.arange(8193, dtype=np.float32)
+_COORD_F32.flags.writeable = False
 
-@dataclass(frozen=True, slots=True)
-class BodyPose:
-    """The seen body at one instant, in pixels."""
+
+class BodyPose(NamedTuple):
+    """The seen body at one instant, in pixels (a NamedTuple: several are made per frame, and
+    a tuple is built in a third of a frozen dataclass's time)."""
 
     cu: float  # body centre, px
     cv: float
@@ -44,25 +49,24 @@ def blocks_coverage(
         across:  clip(hw + 1/2 - |b|, 0, 1)
         joint:   clip(hj + 1/2 - |a|, 0, 1)               (|a| < hj)
         blocks:  clip(hb + 1/2 - ||a| - (hj + hb)|, 0, 1)  (hj < |a| < hj + 2 hb, both blocks)"""
-    k = np.array(
+    # one row per quantity, one column per pose: (8, pose, 1, 1), unpacked into (pose, 1, 1)
+    cu, cv, c, s, hj5, hjb, hb5, hw5 = np.array(
         [(q.cu, q.cv, q.c, q.s, q.hj + 0.5, q.hj + q.hb, q.hb + 0.5, q.hw + 0.5) for q in poses],
         dtype=np.float32,
-    )[:, :, None, None]
-    cu, cv, c, s, hj5, hjb, hb5, hw5 = (k[:, i] for i in range(8))
-    du = np.arange(u0, u1, dtype=np.float32)[None, None, :] - cu  # (pose, 1, u)
-    dv = np.arange(v0, v1, dtype=np.float32)[None, :, None] - cv  # (pose, v, 1)
+    ).T[:, :, None, None]
+    du = _COORD_F32[None, None, u0:u1] - cu  # (pose, 1, u)
+    dv = _COORD_F32[None, v0:v1, None] - cv  # (pose, v, 1)
     a = du * c + dv * s
     np.abs(a, out=a)
     b = dv * c - du * s
     np.abs(b, out=b)
-    cw = np.subtract(hw5, b, out=b)
-    np.clip(cw, 0.0, 1.0, out=cw)
+    # ndarray.clip: np.clip's own ufunc, without the two wrappers around it
+    cw = np.subtract(hw5, b, out=b).clip(0.0, 1.0, out=b)
     cj = hj5 - a
-    np.clip(cj, 0.0, 1.0, out=cj)
+    cj.clip(0.0, 1.0, out=cj)
     a -= hjb
     np.abs(a, out=a)
-    cb = np.subtract(hb5, a, out=a)
-    np.clip(cb, 0.0, 1.0, out=cb)
+    cb = np.subtract(hb5, a, out=a).clip(0.0, 1.0, out=a)
     cb *= cw
     cj *= cw
     return cb.sum(axis=0), cj.sum(axis=0)

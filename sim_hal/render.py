@@ -108,6 +108,13 @@ class SwimmerRenderer:
         self._hw_px = 0.5 * swimmer.width_mm * k
         self._hj0_px = 0.5 * swimmer.joint_length_mm * k
         self._k = k
+        # what _pose reads per pose, looked up once
+        self._lens = camera_cal.has_lens
+        self._rot_cos, self._rot_sin = (
+            math.cos(camera_cal.rotation_rad),
+            math.sin(camera_cal.rotation_rad),
+        )
+        self._helix = camera.helix_pitch_mm > 0.0
         self._exposure_s = camera.exposure_ms * 1e-3
         self._taus_cache: dict[int, tuple[float, ...]] = {}
         self._gain_key = -1  # the gain step of _gained (the background at that gain)
@@ -156,19 +163,25 @@ class SwimmerRenderer:
         sp = math.sin(phase_rad)
         w = sw.wobble_mm * field_scale * sp * size_scale
         # the wobble is sideways: along the body's normal (-sin, cos)
-        cu, cv = self.cal.to_px(x_mm - w * math.sin(heading_rad), y_mm + w * math.cos(heading_rad))
-        hd = self.cal.heading_to_px(heading_rad)
+        xw, yw = x_mm - w * math.sin(heading_rad), y_mm + w * math.cos(heading_rad)
+        cal = self.cal
+        if self._lens:
+            cu, cv = cal.to_px(xw, yw)
+        else:  # cal.to_px without a lens, written out (several poses a frame)
+            rc, rs, k = self._rot_cos, self._rot_sin, self._k
+            cu = cal.u0_px + k * (rc * xw - rs * yw)
+            cv = cal.v0_px + k * (rs * xw + rc * yw)
+        hd = heading_rad + cal.rotation_rad  # cal.heading_to_px(heading_rad)
         c, s = math.cos(hd), math.sin(hd)
         # the axis tilted out of the image plane is seen shorter by cos(tilt); the size scale
         # is the magnification (focus, zoom)
         along = size_scale * abs(math.cos(tilt_rad))
         hw = self._hw_px * size_scale
-        if self.p.helix_pitch_mm > 0.0:
+        if self._helix:
             # a capsule of the body's length: an axis segment with round ends of radius hw
             hb = (2.0 * self._hb_px + self._hj0_px - self._hw_px) * along
-            half_len, hj = hb + hw, 0.0
             ex, ey = abs(c) * hb + hw, abs(s) * hb + hw
-            return BodyPose(cu, cv, c, s, hj, ex, ey, hb, hw, abs(math.cos(tilt_rad)))
+            return BodyPose(cu, cv, c, s, 0.0, ex, ey, hb, hw, abs(math.cos(tilt_rad)))
         bend = min(1.0, abs(field_scale)) * sp * sp
         hj = self._hj0_px * (1.0 - sw.bend_foreshortening * bend) * along
         hb = self._hb_px * along
@@ -269,16 +282,22 @@ class SwimmerRenderer:
             # gained background; the swimmer's ROI is composited on that background apart and
             # given the same slice of noise (the same pixels as drawing first and adding the
             # noise after)
-            if noisy and self._wrap_exact:
+            wrap = noisy and self._wrap_exact
+            if wrap:
                 # no pixel can saturate: the modular add is the saturating one, in one pass
-                np.add(clean, sc.noise_mod_u8[k : k + n].reshape(h_img, w_img), out=img)
+                mod = sc.noise_mod_u8[k : k + n].reshape(h_img, w_img)
+                np.add(clean, mod, out=img)
             elif noisy:
                 _add_noise(clean, pos, neg, img)
             else:
                 np.copyto(img, clean)
             if body:
                 patch = self._body_patch(clean, poses, u0, v0, u1, v1, g)
-                if noisy:
+                if wrap and self._wraps_exactly(patch):
+                    # the same in one pass, from the modular bank the frame has just read
+                    # (the positive and negative banks' ROI rows are cold in the cache)
+                    np.add(patch, mod[v0:v1, u0:u1], out=patch)
+                elif noisy:
                     _add_noise(patch, pos[v0:v1, u0:u1], neg[v0:v1, u0:u1], patch)
                 img[v0:v1, u0:u1] = patch
         if p.helix_pitch_mm > 0.0:
@@ -308,6 +327,12 @@ class SwimmerRenderer:
             self._wrap_exact = lo >= down and hi + up <= 255
             self._gained, self._gain_key = bg, key
         return self._gained
+
+    def _wraps_exactly(self, patch: np.ndarray) -> bool:
+        """Whether patch + any noise of the bank stays within 0..255 (so the modular add is
+        the saturating one): a patch of the body composited on the water. RT-safe."""
+        up, down = self.scene.noise_max_gray
+        return int(patch.min()) >= down and int(patch.max()) + up <= 255
 
     def _body_patch(
         self, src: np.ndarray, poses: list[BodyPose], u0: int, v0: int, u1: int, v1: int, g: float
@@ -345,7 +370,8 @@ class SwimmerRenderer:
         # I = bg (1 - cb - cj) + (body cb + joint cj) * vignette * gain
         body = (np.float32(p.body_gray * g) * cov_b + np.float32(p.joint_gray * g) * cov_j) * vig
         val = region.astype(np.float32) * (np.float32(1.0) - cov_b - cov_j) + body
-        np.clip(val + np.float32(0.5), 0.0, 255.0, out=val)
+        val += np.float32(0.5)  # rounds half up in the cast below
+        val.clip(0.0, 255.0, out=val)
         return val.astype(np.uint8)
 
 
