@@ -22,11 +22,12 @@ import signal
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from firmware_host.commands import CommandSource, RecordSink
 from firmware_host.devices import Capabilities, Devices
-from firmware_host.realtime import GcPolicy, RealtimeMode
+from firmware_host.realtime import GcPolicy, RealtimeMode, opencv_on_one_thread
 from firmware_host.run_params import TimingParams
 from firmware_host.runlog import RunLog
 from firmware_host.safety import Safety, State
@@ -176,6 +177,10 @@ class ClosedLoop:
         self._realtime = realtime
         mode = RealtimeMode(tp.sched_fifo, tp.fifo_priority, tp.cpu_affinity) if realtime else None
         gcp = GcPolicy(enabled=realtime and tp.gc_freeze)
+        # On the virtual clock the run is one thread of CPU-bound work: OpenCV's worker pool
+        # (a LUT over the frame, the tracker's warps) adds only its wake-ups and spins, ~5 % of
+        # a run's CPU here. On the wall clock RealtimeMode does the same for the priority.
+        cv_threads = None if realtime else opencv_on_one_thread()
         in_mode = False
         sched: Scheduler | None = None
         grants = None
@@ -238,6 +243,8 @@ class ClosedLoop:
             try:
                 self._teardown(in_mode, mode, gcp)
             finally:
+                if cv_threads is not None:
+                    cv2.setNumThreads(cv_threads)
                 signals.restore()
         return self._result(sched, periods, grants, gcp)
 

@@ -216,6 +216,14 @@ def _libc():
 _LIBC = _libc()
 
 
+def opencv_on_one_thread() -> int:
+    """OpenCV's work on the calling thread alone (cv2.setNumThreads(1)); returns the number of
+    threads it had, for cv2.setNumThreads to put back. Its results do not depend on it."""
+    old = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    return old
+
+
 class RealtimeMode:
     """Context manager: the OS's real-time measures for the calling (loop) thread.
 
@@ -288,8 +296,7 @@ class RealtimeMode:
     def _cv_threads(self) -> str:
         """OpenCV's worker threads would run outside the loop's priority: keep its work on
         the loop thread."""
-        old = cv2.getNumThreads()
-        cv2.setNumThreads(1)
+        old = opencv_on_one_thread()
         self._restore.append(lambda: cv2.setNumThreads(old))
         return f"OpenCV threads: 1 (was {old})"
 

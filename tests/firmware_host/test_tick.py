@@ -9,6 +9,7 @@ import math
 import signal
 from types import SimpleNamespace
 
+import cv2
 import numpy as np
 import pytest
 
@@ -27,6 +28,7 @@ from tests.firmware_host.loop_rig import (
     make_rig,
     run,
 )
+from tests.firmware_host.small_frames import SMALL_FRAMES
 from tracker import PoseEstimator
 from tracker.measurement import to_measurement
 from tracker.result import TrackResult
@@ -133,6 +135,25 @@ def test_a_dead_man_driver_is_petted_once_per_tick(tmp_path):
     result = run(rig)
     assert result.state is State.STOPPED and result.ticks.n == 30
     assert made["coils"].pets == result.ticks.n
+
+
+def test_a_virtual_clock_run_keeps_opencv_on_the_loop_thread_and_gives_its_threads_back(
+    tmp_path,
+):
+    seen = []
+
+    def wrap(dev):
+        dev.camera = HookedCamera(dev.camera, on_read=lambda n: seen.append(cv2.getNumThreads()))
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(2)  # a pool to give back, whatever this machine's default
+    try:
+        result = run(make_rig(tmp_path, ["run.duration_s=0.2", *SMALL_FRAMES], wrap=wrap))
+        assert result.state is State.STOPPED and len(seen) > result.ticks.n >= 20
+        assert set(seen) == {1}  # every read, start-up's included
+        assert cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(before)
 
 
 def test_the_sense_columns_come_from_a_current_sense_driver_only(tmp_path):
