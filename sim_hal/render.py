@@ -41,6 +41,9 @@ _TWO_PI = 2.0 * math.pi
 _ROI_MARGIN_PX = 2
 _MAX_BLUR_SAMPLES = 64
 _GAIN_STEPS = 512  # the background's illumination gain is held on a 1/512 grid
+# every gray level at every position modulo 64 (a period of 257, 64 times): the probe on
+# which a gain step's fast path is checked against its LUT, SIMD lanes included
+_LEVEL_PROBE_U8 = np.tile(np.append(np.arange(256, dtype=np.uint8), np.uint8(0)), 64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -319,7 +322,16 @@ class SwimmerRenderer:
             gq = np.float32(key / _GAIN_STEPS)
             lut = np.clip(self._levels * gq + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
             sc = self.scene
-            bg = cv2.LUT(sc.background_u8, lut)
+            alpha = key / _GAIN_STEPS
+            if np.array_equal(
+                cv2.convertScaleAbs(_LEVEL_PROBE_U8, alpha=alpha), cv2.LUT(_LEVEL_PROBE_U8, lut)
+            ):
+                # at this gain no level lands on a half, so convertScaleAbs's rounding (half
+                # to even) is the LUT's (half up) at every level: the same pixels in ~0.55 of
+                # the LUT's time (a gather per pixel). About 2 gain steps in 3 take it.
+                bg = cv2.convertScaleAbs(sc.background_u8, alpha=alpha)
+            else:
+                bg = cv2.LUT(sc.background_u8, lut)
             bg.flags.writeable = False
             # the LUT is monotonic: the gained range is the LUT of the scene's range
             lo, hi = (int(lut[v]) for v in sc.background_range_u8)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import cv2
 import numpy as np
 import pytest
 
@@ -75,3 +76,22 @@ def test_frames_and_truth_are_byte_identical_to_the_reference_renderer(look):
         )  # fmt: skip
         into = fast.render(x_mm, y_mm, heading, phase, t_s, out=slot, **kw)
         assert into.image is slot and slot.tobytes() == b.image.tobytes()
+
+
+def test_the_gained_background_is_the_lut_of_the_scene_at_every_gain_step():
+    # gains 0.5 .. 1.5 on the 1/512 grid: the illumination's whole range and beyond, bright
+    # water that saturates at the top (levels up to 250)
+    cam = replace(SMALL, water_gray=250.0, texture_gray=20.0)
+    r = SwimmerRenderer(cam, SW, CAL, 10.0, np.random.default_rng(5))
+    bg = r.scene.background_u8
+    assert bg.min() < 40 and bg.max() >= 250  # rim, water and outside: a wide range of levels
+    levels = np.arange(256, dtype=np.float32)
+    fast_path = []
+    for key in range(256, 769):
+        gq = np.float32(key / 512)
+        lut = np.clip(levels * gq + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
+        assert np.array_equal(r._background_at(key / 512), cv2.LUT(bg, lut)), key
+        # the levels where rounding half to even and half up part (a level on a half)
+        half = cv2.convertScaleAbs(np.arange(256, dtype=np.uint8), alpha=key / 512)
+        fast_path.append(np.array_equal(half.ravel(), lut))
+    assert 0.3 < np.mean(fast_path) < 0.9  # both ways to the background were taken
