@@ -18,8 +18,9 @@ its outline is drawn, in body_gray, and the water shows through inside.
 Frame = LUT(background, illumination gain) -> swimmer in the ROI (blur: coverage averaged over
 poses across the exposure, at least blur_samples of them and <= 1 px apart) -> extra features
 (hooks) -> sensor noise. The gained background is made once per step of a 1/512 gain grid and
-shared by the frames in between; without features the noise goes on over the whole frame in one
-pass from it, and the swimmer's ROI is composited apart with the same noise.
+shared by the frames in between (by cv2.convertScaleAbs at a step where it is the LUT, level for
+level); without features the noise goes on over the whole frame in one pass from it, and the
+swimmer's ROI is composited apart with the same noise.
 """
 
 from __future__ import annotations
