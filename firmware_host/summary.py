@@ -62,8 +62,13 @@ _TIMED |= {
 }
 
 
-def _wrap_deg(a: np.ndarray) -> np.ndarray:
-    return (a + 180.0) % 360.0 - 180.0
+def _abs_heading_error_deg(ref_deg: np.ndarray, heading_deg: np.ndarray) -> np.ndarray:
+    """|(ref - heading + 180) % 360 - 180|, the wrapped error, in one buffer."""
+    e = np.subtract(ref_deg, heading_deg)
+    e += 180.0
+    np.remainder(e, 360.0, out=e)
+    e -= 180.0
+    return np.abs(e, out=e)
 
 
 def path_distances(path, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
@@ -135,6 +140,44 @@ def _series(rows: np.ndarray, prev: np.ndarray | None) -> dict[str, np.ndarray]:
     return out
 
 
+_TIMED_IDX = {name: IDX[field] for name, (field, _) in _TIMED.items()}
+_SENSE_COLS = [IDX[f"sense_{ax}_amp"] for ax in _AXES]
+_SENSE_IDX = {ax: (IDX[f"i_{ax}_amp"], IDX[f"sense_{ax}_amp"]) for ax in _AXES}
+
+
+def _extents(rows: np.ndarray, prev: np.ndarray | None, series: dict[str, _Series]) -> None:
+    """series[name].add(v) for every v of _series(rows, prev), without making the values:
+    while the run goes only their count, min and max are kept. A timed column with no NaN or
+    inf (the usual case) is not filtered; a chunk without a finite sensed current makes no
+    pairs (the usual case: no current sense). The log hands over chunks of 32 rows, or of
+    one, where numpy's per-call cost is all of it. The same numbers as _series'."""
+    for name, j in _TIMED_IDX.items():
+        v = rows[:, j] / 1e3
+        lo, hi = float(v.min()), float(v.max())
+        if not (math.isfinite(lo) and math.isfinite(hi)):  # NaN or inf among them
+            v = v[np.isfinite(v)]
+            if not v.size:
+                continue
+            lo, hi = float(v.min()), float(v.max())
+        s = series[name]
+        s.n += v.size
+        s.lo = min(s.lo, lo)
+        s.hi = max(s.hi, hi)
+    running = None
+    for ax, (ic, sc) in _SENSE_IDX.items():
+        m = rows[1:, sc] if prev is None else rows[:, sc]  # the senses of ticks 1.. of _series
+        if not np.isfinite(m).any():
+            continue  # no pair (no sensed current: the common case)
+        if running is None:
+            running = rows[:, IDX["state"]] == _RUNNING
+            if prev is not None:
+                running = np.concatenate([[prev[IDX["state"]] == _RUNNING], running])
+        c = rows[:-1, ic] if prev is None else np.concatenate([prev[ic : ic + 1], rows[:-1, ic]])
+        ok = running[:-1] & running[1:] & np.isfinite(c) & np.isfinite(m) & (c >= 0.1)
+        series[f"sense_ratio_{ax}"].add(m[ok] / c[ok])
+        series[f"sense_error_{ax}"].add(np.abs(m[ok] - c[ok]))
+
+
 def _series_chunks(chunks: Iterator[np.ndarray]) -> Iterator[dict[str, np.ndarray]]:
     prev = None
     for rows in chunks:
@@ -173,38 +216,49 @@ class RunAccumulator:
     def __call__(self, rows: np.ndarray) -> None:
         if not len(rows):
             return
-        col = {name: rows[:, i] for name, i in IDX.items()}
+        col = rows.T  # col[IDX[name]]: a column, a view (no copy, no dict of them per chunk)
         self.n += len(rows)
-        if np.isfinite(col["true_x_mm"]).any():
+        if not self.truth_seen and np.isfinite(col[IDX["true_x_mm"]]).any():
             self.truth_seen = True
-        running = col["state"] == _RUNNING
-        phase = col["phase"]
+        running = col[IDX["state"]] == _RUNNING
+        phase = col[IDX["phase"]]
         follow = running & (phase == _FOLLOW)
+        turn = phase == _TURN
+        any_turn = self._in_turn or bool(turn.any())
         herr = {}
         for src in ("true", "est") if not self.truth_seen else ("true",):
-            x, y = col[f"{src}_x_mm"], col[f"{src}_y_mm"]
+            x, y = col[IDX[f"{src}_x_mm"]], col[IDX[f"{src}_y_mm"]]
             ok = np.flatnonzero(running & np.isfinite(x))
             on_path = np.zeros(len(rows), dtype=bool)  # the approach is done at these ticks
             if ok.size:
                 d = self._dist(x[ok], y[ok])
-                k = self.approach[src].feed(col["t_ns"][ok], x[ok], y[ok], d)
+                k = self.approach[src].feed(col[IDX["t_ns"]][ok], x[ok], y[ok], d)
                 if k is not None:  # the path's figures start where the path is reached
                     on_path[ok[k] :] = True
                     self.disp[src].add(d[k:])
             elif self.approach[src].reached:
                 on_path[:] = True
-            herr[src] = np.abs(_wrap_deg(col["ref_heading_deg"] - col[f"{src}_heading_deg"]))
-            self.herr[src].add(herr[src][follow & on_path])
-            self.follow_any |= bool((follow & on_path).any())
-        self._add_turns(phase == _TURN, herr)
-        fx, fy = col["frame_true_x_mm"], col["frame_true_y_mm"]
-        m = np.isfinite(fx) & np.isfinite(col["meas_x_mm"])
-        self.track.add(np.hypot(col["meas_x_mm"][m] - fx[m], col["meas_y_mm"][m] - fy[m]))
-        self.lost += float(np.nansum(col["lost"]))
-        for ax in _AXES:
-            self.sense_seen[ax] |= bool(np.isfinite(col[f"sense_{ax}_amp"]).any())
-        for name, v in _series(rows, self._prev).items():
-            self.series[name].add(v)
+            on_path &= follow
+            counted = bool(on_path.any())
+            if counted or any_turn:  # the error is read at these ticks only
+                herr[src] = _abs_heading_error_deg(
+                    col[IDX["ref_heading_deg"]], col[IDX[f"{src}_heading_deg"]]
+                )
+            if counted:
+                self.herr[src].add(herr[src][on_path])
+            self.follow_any |= counted
+        if any_turn:
+            self._add_turns(turn, herr)
+        fx, fy = col[IDX["frame_true_x_mm"]], col[IDX["frame_true_y_mm"]]
+        mx, my = col[IDX["meas_x_mm"]], col[IDX["meas_y_mm"]]
+        m = np.isfinite(fx) & np.isfinite(mx)
+        if m.any():
+            self.track.add(np.hypot(mx[m] - fx[m], my[m] - fy[m]))
+        lost = col[IDX["lost"]]
+        # np.nansum's figure (the flags are whole numbers: exact in any order) without its copy
+        self.lost += float(np.add.reduce(lost, where=~np.isnan(lost)))
+        self._sense_flags(rows)
+        _extents(rows, self._prev, self.series)
         self._prev = rows[-1].copy()
 
     def series_only(self, rows: np.ndarray) -> None:
@@ -212,11 +266,15 @@ class RunAccumulator:
         if not len(rows):
             return
         self.n += len(rows)
-        for ax in _AXES:
-            self.sense_seen[ax] |= bool(np.isfinite(rows[:, IDX[f"sense_{ax}_amp"]]).any())
-        for name, v in _series(rows, self._prev).items():
-            self.series[name].add(v)
+        self._sense_flags(rows)
+        _extents(rows, self._prev, self.series)
         self._prev = rows[-1].copy()
+
+    def _sense_flags(self, rows: np.ndarray) -> None:
+        if not all(self.sense_seen.values()):
+            seen = np.isfinite(rows[:, _SENSE_COLS]).any(axis=0)
+            for ax, s in zip(_AXES, seen.tolist(), strict=True):
+                self.sense_seen[ax] |= s
 
     def _add_turns(self, turn: np.ndarray, herr: dict[str, np.ndarray]) -> None:
         """Turn phases (runs of phase "turn"), carried across chunks: count, ticks, and the

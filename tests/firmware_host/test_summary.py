@@ -245,3 +245,30 @@ def test_percentiles_are_null_not_wrong_when_the_log_lost_rows(tmp_path):
               "track_lost_frames"):  # fmt: skip
         assert s[k] == full[k]
     assert s["stage_ms"]["tick"]["max"] == full["stage_ms"]["tick"]["max"]
+
+
+def test_the_running_extents_are_count_min_and_max_of_the_series_values():
+    """While the run goes the accumulator keeps only each series' count, min and max
+    (summary._extents, column by column); they must be those of the values _series gives the
+    percentiles, chunk boundaries, NaN, infinities and sense pairs across chunks included."""
+    from firmware_host import summary
+    from firmware_host.ticklog import IDX
+
+    rng = np.random.default_rng(3)
+    rows = _recorded_table(3000, seed=9)
+    for c in ("camera_us", "track_us", "latency_us", "sense_y_amp", "i_z_amp"):
+        bad = rng.random(len(rows)) < 0.03
+        rows[bad, IDX[c]] = rng.choice([np.nan, np.inf, -np.inf], int(bad.sum()))
+    rows[:, IDX["actuate_us"]] = np.nan  # a stage never timed
+    fast = {name: summary._Series() for name in summary._series(rows[:1], None)}
+    slow = {name: summary._Series() for name in fast}
+    prev = None
+    for piece in np.split(rows, [1, 2, 33, 700, 701, 2999]):
+        summary._extents(piece, prev, fast)
+        for name, v in summary._series(piece, prev).items():
+            slow[name].add(v)
+        prev = piece[-1].copy()
+    got = {k: (s.n, s.lo, s.hi) for k, s in fast.items()}
+    assert got == {k: (s.n, s.lo, s.hi) for k, s in slow.items()}
+    assert got["actuate_ms"][0] == 0 and 0 < got["camera_ms"][0] < len(rows)
+    assert 0 < got["sense_ratio_y"][0] < got["sense_ratio_x"][0]
