@@ -43,15 +43,26 @@ def render_checkerboard(
     du0, dv0 = uu - cal.u0_px, vv - cal.v0_px
     bx = (c * du0 + s * dv0) * sq_per_px + 0.5 * (cols - 1)
     by = (-s * du0 + c * dv0) * sq_per_px + 0.5 * (rows - 1)
-    lut = np.array([PAPER, WHITE, BLACK])  # off the board, light square, dark square
-    acc = np.zeros((h, w))
+    # the grey levels are whole numbers: their sum over the sub-samples is exact in int32, the
+    # same sum as in float64 (a third of the time: no float array of levels per sub-sample)
+    lut = np.array([PAPER, WHITE, BLACK], dtype=np.int32)  # off the board, light, dark
+    acc = np.zeros((h, w), dtype=np.int32)
+    m, n = np.empty((h, w)), np.empty((h, w))
     offs = (np.arange(ss) + 0.5) / ss - 0.5
     for du in offs:
         for dv in offs:
-            m = np.floor(bx + (c * du + s * dv) * sq_per_px).astype(np.int64) + 1
-            n = np.floor(by + (-s * du + c * dv) * sq_per_px).astype(np.int64) + 1
-            on = (m >= 0) & (m <= cols) & (n >= 0) & (n <= rows)
-            acc += lut[on * (1 + (((m + n) & 1) == 0))]
+            # square column and row, 0..cols and 0..rows on the board (floor(.) + 1)
+            np.floor(np.add(bx, (c * du + s * dv) * sq_per_px, out=m), out=m)
+            np.floor(np.add(by, (-s * du + c * dv) * sq_per_px, out=n), out=n)
+            mi, ni = m.astype(np.int32), n.astype(np.int32)  # |.| < 2**31: pixels, not mm
+            mi += 1
+            ni += 1
+            on = (mi >= 0) & (mi <= cols) & (ni >= 0) & (ni <= rows)
+            mi += ni
+            mi &= 1
+            dark = mi == 0
+            dark &= on
+            acc += lut[on.view(np.int8) + dark.view(np.int8)]
     img = acc / (ss * ss) + rng.normal(0.0, noise, acc.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 

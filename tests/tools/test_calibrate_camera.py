@@ -122,16 +122,21 @@ def test_rim_edge_choice_inner_wall_or_strongest_contrast():
 
 
 # ---- the command line --------------------------------------------------------------------------
-def _board_png(tmp_path: Path, truth: CameraCalibration) -> Path:
-    img = render_checkerboard(truth, 9, 6, 8.0, SIZE, np.random.default_rng(4), ss=3)
-    path = tmp_path / "board.png"
+BOARD_TRUTH = CameraCalibration(7.1, 402.0, 315.5, math.radians(4.0))
+
+
+@pytest.fixture(scope="module")
+def board_png(tmp_path_factory) -> Path:
+    """The board of BOARD_TRUTH as a PNG, rendered once for the command-line and overlay
+    tests (none of them changes it)."""
+    img = render_checkerboard(BOARD_TRUTH, 9, 6, 8.0, SIZE, np.random.default_rng(4), ss=3)
+    path = tmp_path_factory.mktemp("board") / "board.png"
     cv2.imwrite(str(path), img)
     return path
 
 
-def test_cli_writes_the_camera_map_that_run_reads(tmp_path, capsys):
-    truth = CameraCalibration(7.1, 402.0, 315.5, math.radians(4.0))
-    png = _board_png(tmp_path, truth)
+def test_cli_writes_the_camera_map_that_run_reads(board_png, tmp_path, capsys):
+    truth, png = BOARD_TRUTH, board_png
     cfg = tmp_path / "bench.toml"
     shutil.copy(ROOT / "configs" / "sim.toml", cfg)
     before = cfg.read_text()
@@ -165,9 +170,8 @@ def test_cli_writes_the_camera_map_that_run_reads(tmp_path, capsys):
     assert not config.load(BenchConfig, cfg).camera_map.has_lens
 
 
-def test_cli_appends_the_section_to_a_file_without_one(tmp_path):
-    truth = CameraCalibration(7.1, 402.0, 315.5, 0.0)
-    png = _board_png(tmp_path, truth)
+def test_cli_appends_the_section_to_a_file_without_one(board_png, tmp_path):
+    png = board_png
     cfg = tmp_path / "map.toml"
     cfg.write_text('[run]\nname = "bench"\n')
     args = ["--image", str(png), "--checkerboard", "9x6", "--square-mm", "8", "--no-lens"]
@@ -186,24 +190,14 @@ def test_cli_target_not_found_exits_1_with_one_line(tmp_path, capsys):
     assert code == 1 and err.count("\n") == 1 and "no dish rim" in err
 
 
-def test_cli_bad_input_exits_2(tmp_path, capsys):
+def test_cli_bad_input_exits_2(board_png, tmp_path, capsys):
     code = calibrate_camera.main(["--image", str(tmp_path / "x.png"), "--rim-diameter-mm", "9"])
     assert code == 2 and "image not found" in capsys.readouterr().err
-    png = _board_png(tmp_path, CameraCalibration(7.0, 400.0, 320.0, 0.0))
-    code = calibrate_camera.main(["--image", str(png), "--checkerboard", "9x6"])
+    code = calibrate_camera.main(["--image", str(board_png), "--checkerboard", "9x6"])
     assert code == 2 and "--square-mm" in capsys.readouterr().err
 
 
 # ---- the overlay: the fit drawn on the image, to check by eye -----------------------------------
-OVERLAY_TRUTH = CameraCalibration(7.1, 402.0, 315.5, math.radians(4.0))
-
-
-@pytest.fixture(scope="module")
-def board_png(tmp_path_factory):
-    img = render_checkerboard(OVERLAY_TRUTH, 9, 6, 8.0, SIZE, np.random.default_rng(4), ss=2)
-    path = tmp_path_factory.mktemp("board") / "board.png"
-    cv2.imwrite(str(path), img)
-    return path
 
 
 def test_checkerboard_overlay_rings_every_corner_beside_the_report(board_png, tmp_path, capsys):
@@ -220,7 +214,7 @@ def test_checkerboard_overlay_rings_every_corner_beside_the_report(board_png, tm
     green = (img[..., 1] > 150) & (img[..., 2] < 120) & (img[..., 0] < 120)
     grid = board_grid_mm(9, 6, 8.0)
     for x, y in grid:
-        u, v = OVERLAY_TRUTH.to_px(x, y)
+        u, v = BOARD_TRUTH.to_px(x, y)
         u, v = round(u), round(v)
         ring = green[v - 9 : v + 10, u - 9 : u + 10]
         hole = green[v - 1 : v + 2, u - 1 : u + 2]  # a ring, not a dot: the corner stays visible
