@@ -7,7 +7,6 @@ from hypothesis import strategies as st
 
 from hal import Measurement, wrap_angle
 from tracker import EstimatorParams, PoseEstimator
-from tracker.estimator_reference import FilterpyPoseFilter
 
 MS = 1_000_000  # ns
 
@@ -120,6 +119,10 @@ def test_state_heading_stays_wrapped(headings):
 
 
 def test_scalar_filter_matches_filterpy_over_10000_steps_with_wraps_and_misses():
+    # imported here, not with the module: filterpy brings scipy.stats (~0.9 s of CPU), which
+    # every xdist worker would pay at collection for the one worker that runs this test
+    from tracker.estimator_reference import FilterpyPoseFilter
+
     rng = np.random.default_rng(10)
     p = EstimatorParams(max_dt_s=0.05)
     est = PoseEstimator(p)
