@@ -290,12 +290,13 @@ class RunLog:
         self.rows_written += len(rows)
 
     @staticmethod
-    def _chunk(name: str, rows: np.ndarray) -> bytes:
+    def _chunk(name: str, rows: np.ndarray) -> bytes | np.ndarray:
         if name == "ticks.csv":
             return format_rows(TICK_COLUMNS, rows[:, _TICK_IDX])
         if name == "timing.csv":
             return format_rows(TIMING_COLUMNS, rows[:, _TIMING_IDX])
-        return rows.tobytes()
+        # records.npy: the rows' own bytes (C-contiguous), a view, not a copy of them
+        return rows.reshape(-1).view(np.uint8)
 
     def _ensure(self, name: str, head: bytes | None = None) -> None:
         if name in self._files:
