@@ -25,6 +25,22 @@ _CHAN_TYPE, _AO_OUTPUT_TYPE, _AI_MEAS_TYPE = 0x187F, 0x1108, 0x695
 _SAMP_CLK_RATE, _SAMP_TIMING_TYPE, _OUTPUT_BUF_SIZE = 0x1344, 0x1347, 0x186D
 
 
+_INTERP: list = []  # the one autospec of LibraryInterpreter, made on first use
+_IN_USE: list = []  # [True] inside mocked_daqmx
+
+
+def _fresh_interpreter():
+    """An autospec of LibraryInterpreter (every call's signature checked) with no calls, no
+    return values and no side effects. Made once per process and reset for each MockDaq:
+    create_autospec walks its ~400 methods (~0.1-0.2 s of CPU), reset_mock takes ms. One
+    MockDaq at a time (mocked_daqmx is never nested)."""
+    if not _INTERP:
+        _INTERP.append(mock.create_autospec(LibraryInterpreter, instance=True))
+    i = _INTERP[0]
+    i.reset_mock(return_value=True, side_effect=True)
+    return i
+
+
 class MockDaq:
     """State behind the mocked interpreter; `calls` are its method calls since reset()."""
 
@@ -38,7 +54,7 @@ class MockDaq:
         self.buf_size: dict[str, int] = {}  # output_buf_size as set (absent: DAQmx's own)
         self.on_demand: dict[str, bool] = {}
         self._next = 0
-        self.interp = mock.create_autospec(LibraryInterpreter, instance=True)
+        self.interp = _fresh_interpreter()
         i = self.interp
         i.driver_version = (24, 5)
         i.create_task.side_effect = self._create_task
@@ -119,6 +135,12 @@ class MockDaq:
 @contextmanager
 def mocked_daqmx(coerce_rate_hz: float | None = None) -> Iterator[MockDaq]:
     """with mocked_daqmx() as daq: nidaqmx.Task() and WatchdogTask run on daq.interp."""
-    daq = MockDaq(coerce_rate_hz)
-    with mock.patch("nidaqmx.utils._select_interpreter", return_value=daq.interp):
-        yield daq
+    if _IN_USE:
+        raise RuntimeError("mocked_daqmx is not reentrant: its interpreter is shared")
+    _IN_USE.append(True)
+    try:
+        daq = MockDaq(coerce_rate_hz)
+        with mock.patch("nidaqmx.utils._select_interpreter", return_value=daq.interp):
+            yield daq
+    finally:
+        _IN_USE.clear()
