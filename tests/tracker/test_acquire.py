@@ -3,7 +3,7 @@ import math
 import numpy as np
 
 from tests.tracker.synth import Truth
-from tracker import MSFTMParams, find_swimmer
+from tracker import MSFTMParams, acquire, find_swimmer
 from tracker.acquire import find_candidates
 
 P = MSFTMParams()
@@ -13,7 +13,17 @@ KW = dict(
 )  # fmt: skip
 
 
-def test_find_swimmer_finds_it_anywhere_in_the_dish(scene):
+def test_find_swimmer_finds_it_anywhere_in_the_dish(scene, monkeypatch):
+    # find_swimmer ranks the frame's candidates with find_candidates and boxes the best: the
+    # list it ranked (kept by the spy below) is the one find_candidates(img, **KW) gives, so
+    # the frame is searched once, not twice (the search is ~0.05 s of CPU a frame)
+    seen = []
+
+    def spy(image, **kw):
+        seen.append((image, kw, find_candidates(image, **kw)))
+        return seen[-1][2]
+
+    monkeypatch.setattr(acquire, "find_candidates", spy)
     rng = np.random.default_rng(7)
     for _ in range(12):
         r, a = rng.uniform(0.0, 380.0), rng.uniform(-math.pi, math.pi)
@@ -27,7 +37,9 @@ def test_find_swimmer_finds_it_anywhere_in_the_dish(scene):
         x, y, w, h = bbox
         assert x < t.x < x + w and y < t.y < y + h
         assert w < 100 and h < 100  # a box around the body, not the rim
-        best = find_candidates(img, **KW)[0]
+        image, kw, cands = seen.pop()
+        assert image is img and kw == {**KW, "polarity": "auto", "min_contrast_gray": 15.0}
+        best = cands[0]  # = find_candidates(img, **KW)[0]
         assert math.hypot(best.cx - t.x, best.cy - t.y) < 1.0
         assert abs(math.sin(best.heading_rad - t.heading)) < math.sin(math.radians(3.0))
         assert 60.0 < best.length_px < 80.0 and 15.0 < best.width_px < 26.0
