@@ -10,7 +10,8 @@ is stopped here, on every way out.
 
 One module: one pytest-xdist group (tests/conftest.py), so that the two clusters never run
 at once. Each run is 0.3 s of simulated time without its figures (run.plots = false: no
-test reads them, and drawing them cost ~1 s of a core a run, three times the run itself).
+test reads them, and drawing them cost ~1 s of a core a run, three times the run itself), on
+640 x 512 frames (tests/firmware_host/small_frames.py: a run's scene and ticks cost half).
 """
 
 from __future__ import annotations
@@ -27,11 +28,16 @@ from pathlib import Path
 
 import pytest
 
+from tests.firmware_host.small_frames import SMALL_FRAMES
 from tools.sweep import cli as sweep_cli
 from tools.sweep import engine, journal, plan, spec, table
 
 CONFIG = "configs/sim.toml"
 REPO = Path(__file__).resolve().parents[2]
+
+
+# no test here is about frames: a quarter of the pixels, the same 10 px/mm (paths O and N fit)
+_SMALL = "\n".join(f'"{k}" = {v}' for k, v in (s.split("=") for s in SMALL_FRAMES))
 
 
 def _spec_text(runs: int) -> str:
@@ -46,6 +52,7 @@ seed = 7
 
 [set]
 "run.plots" = false
+{_SMALL}
 
 [vary]
 "sim.swimmer.speed_gain" = {{ uniform = [0.5, 1.0] }}
