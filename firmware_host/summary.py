@@ -151,16 +151,19 @@ def _extents(rows: np.ndarray, prev: np.ndarray | None, series: dict[str, _Serie
     inf (the usual case) is not filtered; a chunk without a finite sensed current makes no
     pairs (the usual case: no current sense). The log hands over chunks of 32 rows, or of
     one, where numpy's per-call cost is all of it. The same numbers as _series'."""
+    # x -> x / 1e3 is monotonic and keeps NaN, inf and finite apart: the min and max of a
+    # raw column, divided, are those of its ms values (no array of them is made)
     for name, j in _TIMED_IDX.items():
-        v = rows[:, j] / 1e3
-        lo, hi = float(v.min()), float(v.max())
+        col = rows[:, j]
+        lo, hi, k = float(col.min()) / 1e3, float(col.max()) / 1e3, len(rows)
         if not (math.isfinite(lo) and math.isfinite(hi)):  # NaN or inf among them
+            v = col / 1e3
             v = v[np.isfinite(v)]
             if not v.size:
                 continue
-            lo, hi = float(v.min()), float(v.max())
+            lo, hi, k = float(v.min()), float(v.max()), v.size
         s = series[name]
-        s.n += v.size
+        s.n += k
         s.lo = min(s.lo, lo)
         s.hi = max(s.hi, hi)
     running = None
