@@ -5,8 +5,10 @@ from __future__ import annotations
 import pytest
 
 from firmware_host.cli import main
+from tests.firmware_host.small_frames import SMALL_FRAMES
 
 CFG = "configs/sim.toml"
+SMALL = [a for s in SMALL_FRAMES for a in ("--set", s)]  # 640 x 512 at the same 10 px/mm
 
 
 @pytest.mark.parametrize(
@@ -194,7 +196,7 @@ def _run_cli(tmp_path, capsys, monkeypatch, fault: str):
     monkeypatch.setattr(session, "build_devices", build)
     monkeypatch.setattr(session.plots, "write_all", lambda *a, **k: None)  # not under test
     argv = ["run", "--config", CFG, "--path", "O", "--out", str(tmp_path), "--duration", "0.5"]
-    code = main(argv)
+    code = main(argv + SMALL)  # the outcome is not about frames
     cap = capsys.readouterr()
     return code, cap.out.strip().splitlines(), cap.err.strip().splitlines()
 
@@ -281,7 +283,7 @@ def test_a_camera_whose_latency_is_over_the_stale_limit_is_named_at_start_up(
     from firmware_host import session
 
     monkeypatch.setattr(session.plots, "write_all", lambda *a, **k: None)  # not under test
-    sets = ["--set", "sim.camera.fps=50", "--set", "sim.camera.latency_frames=3"]
+    sets = ["--set", "sim.camera.fps=50", "--set", "sim.camera.latency_frames=3", *SMALL]
     argv = ["run", "--config", CFG, "--path", "O", "--out", str(tmp_path), "--duration", "3"]
     assert main(argv + sets) == 1
     last = capsys.readouterr().out.strip().splitlines()[-1]
