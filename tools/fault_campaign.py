@@ -1,5 +1,6 @@
-"""`python -m tools.fault_campaign --config configs/sim.toml --out DIR [--quick]`: every
-injected fault once, and a table of what the safety chain did about each (issue 11, sec. 6).
+"""`python -m tools.fault_campaign --config configs/sim.toml --out DIR [--quick] [--set K=V]`:
+every injected fault once, and a table of what the safety chain did about each (issue 11,
+sec. 6).
 
 Rows (each fault in its own run under DIR):
     sim faults       sim_hal.faults on the simulated bench through session.execute: camera
@@ -172,9 +173,9 @@ def _csv_rows(path: Path) -> int:
 # ---- simulated faults through the whole loop ----------------------------------------------
 
 
-def sim_fault(name: str, config: str, out: Path) -> Row:
+def sim_fault(name: str, config: str, out: Path, user_sets: tuple[str, ...] = ()) -> Row:
     cam_kind, kw, sets = SIM_FAULTS[name]
-    cfg = session.resolve_config(config, [f"run.duration_s={DURATION_S}", *WIDE, *sets])
+    cfg = session.resolve_config(config, [*user_sets, f"run.duration_s={DURATION_S}", *WIDE, *sets])
     made: dict[str, object] = {}
     real_build = session.build_devices
 
@@ -320,30 +321,60 @@ def _cli(argv: list[str]) -> tuple[int | None, str, str]:
     return _capture(call)  # type: ignore[return-value]
 
 
-def disk_full(config: str, out: Path) -> Row:
+class _FullDisk:
+    """Raw files that share `capacity` bytes, then fail with ENOSPC (a write that does not
+    fit writes what fits, as a real file system does)."""
+
+    def __init__(self, capacity: int) -> None:
+        self.free = capacity
+
+    def open(self, path: Path):
+        disk, f = self, open(path, "wb", buffering=0)  # noqa: SIM115 (the run log closes it)
+
+        class _File(io.RawIOBase):
+            def writable(self) -> bool:
+                return True
+
+            def write(self, b) -> int:
+                k = min(len(memoryview(b).cast("B")), disk.free)
+                if k == 0:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+                disk.free -= k
+                return f.write(memoryview(b).cast("B")[:k])
+
+            def seek(self, *a) -> int:
+                return f.seek(*a)
+
+            def truncate(self, *a) -> int:
+                return f.truncate(*a)
+
+            def close(self) -> None:
+                f.close()
+                super().close()
+
+        return _File()
+
+
+def _set_args(sets: tuple[str, ...]) -> list[str]:
+    return [a for s in sets for a in ("--set", s)]
+
+
+def disk_full(config: str, out: Path, sets: tuple[str, ...] = ()) -> Row:
     from firmware_host import runlog
 
     where = out / "tmpfs"
     real = _try_tmpfs(where)
-    row = Row("disk full", note="200 kB tmpfs" if real else "injected ENOSPC after 40 rows")
+    row = Row("disk full", note="200 kB tmpfs" if real else "200 kB disk injected (ENOSPC)")
     # 30 s of ticks (~1 MB of CSV) cannot fit in 200 kB
     argv = ["run", "--config", config, "--path", "N", "--duration", "30", "--out", str(where)]
+    argv += _set_args(sets)
     if real:
         try:
             code, out, err = _cli(argv)
         finally:
             subprocess.run(["umount", str(where)], capture_output=True, check=False)
-    else:
-        real_write = runlog.RunLog.write_rows
-        budget = {"rows": 40}
-
-        def full(self, filename, names, rows):
-            budget["rows"] -= len(rows)
-            if budget["rows"] < 0:
-                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), filename)
-            return real_write(self, filename, names, rows)
-
-        with _patched(runlog.RunLog, "write_rows", full):
+    else:  # the run log's files on a disk that holds 200 kB in all, as the tmpfs would
+        with _patched(runlog, "_open_raw", _FullDisk(200_000).open):
             code, out, err = _cli(argv)
     row.exit_code = str(code)
     row.traceback = "yes" if "Traceback" in err else "no"
@@ -361,10 +392,11 @@ def disk_full(config: str, out: Path) -> Row:
     return row
 
 
-def unwritable_out(config: str, out: Path) -> Row:
+def unwritable_out(config: str, out: Path, sets: tuple[str, ...] = ()) -> Row:
     target = out / "a_file"
     target.write_text("not a folder\n")
-    code, _, err = _cli(["run", "--config", config, "--path", "O", "--out", str(target)])
+    argv = ["run", "--config", config, "--path", "O", "--out", str(target), *_set_args(sets)]
+    code, _, err = _cli(argv)
     lines = err.strip().splitlines()
     return Row(
         "unwritable out",
@@ -391,10 +423,10 @@ def _wait_for(proc: subprocess.Popen, cond: Callable[[], bool], limit_s: float) 
     return False
 
 
-def double_sigint(config: str, out: Path) -> Row:
+def double_sigint(config: str, out: Path, sets: tuple[str, ...] = ()) -> Row:
     run_out = out / "double_sigint"
     argv = [sys.executable, "-m", "firmware_host", "run", "--config", config, "--path", "O"]
-    argv += ["--out", str(run_out), "--realtime", "--duration", "20"]
+    argv += ["--out", str(run_out), "--realtime", "--duration", "20", *_set_args(sets)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def running() -> bool:
@@ -489,7 +521,7 @@ def _with_devices(cfg, out: Path, wrap) -> tuple[object, str, dict]:
     return res, err, made
 
 
-def corrupt_replay(config: str, out: Path) -> Row:
+def corrupt_replay(config: str, out: Path, sets: tuple[str, ...] = ()) -> Row:
     """Record 1 s of the simulated camera (FFV1 + its CSV), cut the video to 60 %, replay
     it through the loop (simulated coils): the run must end at the cut, saying so."""
     from hal.backends.opencv_camera import OpenCVCamera, OpenCVCameraParams
@@ -498,7 +530,7 @@ def corrupt_replay(config: str, out: Path) -> Row:
     row = Row("corrupt replay")
     stem = out / "replay" / "rec"
     stem.parent.mkdir(parents=True, exist_ok=True)
-    cfg = session.resolve_config(config, ["run.duration_s=1.0", *WIDE])
+    cfg = session.resolve_config(config, [*sets, "run.duration_s=1.0", *WIDE])
 
     def record(dev, made):
         dev.camera = RecordingCamera(dev.camera, FrameRecorder(stem, 100.0, codec="ffv1"))
@@ -520,7 +552,7 @@ def corrupt_replay(config: str, out: Path) -> Row:
         dev.coils = made["coils"] = ReportingCoils(dev.coils)
         return dev
 
-    cfg2 = session.resolve_config(config, ["run.duration_s=2.0", *WIDE])
+    cfg2 = session.resolve_config(config, [*sets, "run.duration_s=2.0", *WIDE])
     res, err, made = _with_devices(cfg2, out / "replay", replay)
     row.traceback = "yes" if "Traceback" in err else "no"
     if res is None:
@@ -539,20 +571,25 @@ def corrupt_replay(config: str, out: Path) -> Row:
 # ---- the campaign -------------------------------------------------------------------------
 
 
-def run(config: str, out: str | Path, *, quick: bool = False) -> list[Row]:
+def run(
+    config: str, out: str | Path, *, quick: bool = False, sets: tuple[str, ...] = ()
+) -> list[Row]:
+    """Every fault's row (the reduced set with quick). sets: `section.key=value` overrides
+    of the config for every run, before the campaign's own (its durations and limits)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    sets = tuple(sets)
     rows: list[Row] = []
     for name in QUICK_SIM if quick else SIM_FAULTS:
-        rows.append(sim_fault(name, config, out / "sim"))
+        rows.append(sim_fault(name, config, out / "sim", sets))
     rows.append(amp_fault("garbage"))
     if not quick:
         rows.append(amp_fault("hang"))
-    rows.append(disk_full(config, out))
-    rows.append(unwritable_out(config, out))
+    rows.append(disk_full(config, out, sets))
+    rows.append(unwritable_out(config, out, sets))
     if not quick:
-        rows.append(corrupt_replay(config, out))
-        rows.append(double_sigint(config, out))
+        rows.append(corrupt_replay(config, out, sets))
+        rows.append(double_sigint(config, out, sets))
         rows.append(sigkill_emulator())
     from tools.campaign_ni import KINDS, ni_fault  # the NI driver on the fake task model
 
@@ -578,8 +615,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", default="configs/sim.toml")
     p.add_argument("--out", required=True, help="folder for the runs and the table")
     p.add_argument("--quick", action="store_true", help="a reduced campaign (a few seconds)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="a config override for every run (repeatable)")  # fmt: skip
     a = p.parse_args(argv)
-    rows = run(a.config, a.out, quick=a.quick)
+    rows = run(a.config, a.out, quick=a.quick, sets=tuple(a.set))
     print((Path(a.out) / "campaign.md").read_text())
     bad = [r.fault for r in rows if r.traceback == "yes" or r.silent_unconfirmed]
     if bad:

@@ -5,11 +5,13 @@ from __future__ import annotations
 import csv
 
 from firmware_host.exit_codes import ExitCode
+from tests.firmware_host.small_frames import SMALL_FRAMES
 from tools import fault_campaign
 
 
 def test_quick_campaign_has_no_traceback_and_no_silent_unconfirmed_zero(tmp_path):
-    rows = fault_campaign.run("configs/sim.toml", tmp_path, quick=True)
+    # the safety chain is not about frames: 640 x 512 at the same 10 px/mm (--set)
+    rows = fault_campaign.run("configs/sim.toml", tmp_path, quick=True, sets=SMALL_FRAMES)
     by = {r.fault: r for r in rows}
     assert [r.fault for r in rows if r.traceback != "no"] == []
     assert [r.fault for r in rows if r.silent_unconfirmed] == []
@@ -44,3 +46,18 @@ def test_ni_rows_underflow_is_safe_and_confirmed_a_failed_static_zero_is_not_zer
     assert r.output_off_s.endswith("(chassis watchdog)")
     assert 0.0 < float(r.output_off_s.split()[0]) <= 0.100
     assert "static 0 V write failed" in r.note
+
+
+def test_without_a_tmpfs_the_disk_fills_at_200_kb_of_log_files(tmp_path, monkeypatch):
+    """Not root, or no mount: the run log's files share 200 kB of an injected disk."""
+    from firmware_host import session
+
+    monkeypatch.setattr(fault_campaign, "_try_tmpfs", lambda path: False)
+    monkeypatch.setattr(session.plots, "write_all", lambda *a, **k: None)  # not under test
+    r = fault_campaign.disk_full("configs/sim.toml", tmp_path, tuple(SMALL_FRAMES))
+    assert r.traceback == "no" and r.exit_code == str(int(ExitCode.FAULT)), r
+    assert r.state == "SAFE" and r.zero_confirmed == "yes", r
+    assert r.note.startswith("200 kB disk injected") and "LogWriteError" in r.note, r
+    on_disk = sum(p.stat().st_size for p in (tmp_path / "tmpfs").rglob("*.npy"))
+    on_disk += sum(p.stat().st_size for p in (tmp_path / "tmpfs").rglob("*.csv"))
+    assert 100_000 < on_disk <= 200_000  # the tables ended where the disk was full
