@@ -70,6 +70,7 @@ class Scene:
         self.background = bg.astype(np.float32)
         # an oversized noise field; each frame takes a random window of it
         self._noise = rng.standard_normal((height + 257, width + 263), dtype=np.float32)
+        self._img: np.ndarray | None = None
 
     @property
     def body_length_px(self) -> float:
@@ -78,13 +79,17 @@ class Scene:
     def render(self, t: Truth, blur_px: float = 1.5) -> np.ndarray:
         """One noisy uint8 frame with the swimmer at t (absent when t.visible is False)."""
         width, height = self.size
-        img = self.background * np.float32(t.gain)
+        # one float frame reused from render to render (not returned): a new 5 MB array per
+        # step costs its page faults; the same operations in the same order otherwise
+        if self._img is None:
+            self._img = np.empty_like(self.background)
+        img = np.multiply(self.background, np.float32(t.gain), out=self._img)
         if t.visible:
             self._draw_body(img, t, blur_px)
         oy = int(self.rng.integers(0, self._noise.shape[0] - height))
         ox = int(self.rng.integers(0, self._noise.shape[1] - width))
         noise = self._noise[oy : oy + height, ox : ox + width]
-        out = cv2.scaleAdd(noise, self.noise_sigma, img)
+        out = cv2.scaleAdd(noise, self.noise_sigma, img, dst=img)
         return cv2.convertScaleAbs(out)
 
     def _draw_body(self, img: np.ndarray, t: Truth, blur_px: float) -> None:
