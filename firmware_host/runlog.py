@@ -46,7 +46,10 @@ __all__ = ["LogWriteError", "RunDirError", "RunLog", "TickTable", "make_run_dir"
 __all__ += ["PHASE_NAMES", "STATE_NAMES"]  # re-exported: summary and tests read them here
 
 RECORDS_FILE = "records.npy"
-_TICK_IDX = [IDX[c] for c in TICK_COLUMNS]
+# ticks.csv's columns are the record's first fields: a slice, i.e. a view of the rows (the
+# timing columns are not contiguous: those are gathered)
+_TICK_IDX = slice(0, len(TICK_COLUMNS))
+assert [IDX[c] for c in TICK_COLUMNS] == list(range(len(TICK_COLUMNS)))
 _TIMING_IDX = [IDX[c] for c in TIMING_COLUMNS]
 _UNSAFE = re.compile(r"[^A-Za-z0-9._+=-]")  # everything else (/, \, NUL, quotes, spaces) -> _
 
