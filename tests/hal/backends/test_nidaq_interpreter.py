@@ -12,11 +12,18 @@ from hal import SinusoidSet
 from hal.backends.nidaq import NiDaqCoilDriver, NiDaqParams
 from hal.current_limits import CurrentLimits
 from sim_hal.fake_daqmx import VirtualClock
-from tests.hal.backends.mock_interpreter import mocked_daqmx
 
 PERIOD_NS = 10_000_000  # 100 Hz
 S = SinusoidSet(11.0, (1.0, 0.5, 0.2), (0.0, 1.0, 2.0))
 SENSE = {"ai_x": "cDAQ1Mod2/ai0", "ai_y": "cDAQ1Mod2/ai1", "ai_z": "cDAQ1Mod2/ai2"}
+
+
+def mocked_daqmx(**kw):
+    """tests.hal.backends.mock_interpreter.mocked_daqmx, imported when a test runs: nidaqmx
+    (~0.2 s of CPU) is then not loaded by every xdist worker's collection"""
+    from tests.hal.backends.mock_interpreter import mocked_daqmx as mocked
+
+    return mocked(**kw)
 
 
 def _run(daq, ticks=60, pet_first=False, **kw):
