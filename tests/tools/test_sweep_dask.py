@@ -11,7 +11,8 @@ is stopped here, on every way out.
 One module: one pytest-xdist group (tests/conftest.py), so that the two clusters never run
 at once. Each run is 0.3 s of simulated time without its figures (run.plots = false: no
 test reads them, and drawing them cost ~1 s of a core a run, three times the run itself), on
-640 x 512 frames (tests/firmware_host/small_frames.py: a run's scene and ticks cost half).
+640 x 512 frames (tests/firmware_host/small_frames.py: a run's scene and ticks cost half),
+but for the killed-worker test, whose kill needs a run in progress when a result comes.
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ REPO = Path(__file__).resolve().parents[2]
 _SMALL = "\n".join(f'"{k}" = {v}' for k, v in (s.split("=") for s in SMALL_FRAMES))
 
 
-def _spec_text(runs: int) -> str:
+def _spec_text(runs: int, small: bool = True) -> str:
+    frames = _SMALL if small else ""
     return f"""
 [sweep]
 name = "tiny"
@@ -52,7 +54,7 @@ seed = 7
 
 [set]
 "run.plots" = false
-{_SMALL}
+{frames}
 
 [vary]
 "sim.swimmer.speed_gain" = {{ uniform = [0.5, 1.0] }}
@@ -182,7 +184,8 @@ def _busy_worker(out: Path, done: set[str], pids: set[int]) -> tuple[str, int] |
 
 def test_external_cluster_worker_killed_mid_run_is_retried_on_the_other(tmp_path, external_cluster):
     addr, pids = external_cluster
-    s = spec.parse(_spec_text(3))
+    # full frames: a run lasts long enough that a result finds the other worker mid-run
+    s = spec.parse(_spec_text(3, small=False))
     jobs = plan.make_plan(s, CONFIG)
     out = tmp_path / "out"
     said, done, killed = [], set(), []
