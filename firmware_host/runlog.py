@@ -46,7 +46,10 @@ __all__ = ["LogWriteError", "RunDirError", "RunLog", "TickTable", "make_run_dir"
 __all__ += ["PHASE_NAMES", "STATE_NAMES"]  # re-exported: summary and tests read them here
 
 RECORDS_FILE = "records.npy"
-_TICK_IDX = [IDX[c] for c in TICK_COLUMNS]
+# ticks.csv's columns are the record's first fields: a slice, i.e. a view of the rows (the
+# timing columns are not contiguous: those are gathered)
+_TICK_IDX = slice(0, len(TICK_COLUMNS))
+assert [IDX[c] for c in TICK_COLUMNS] == list(range(len(TICK_COLUMNS)))
 _TIMING_IDX = [IDX[c] for c in TIMING_COLUMNS]
 _UNSAFE = re.compile(r"[^A-Za-z0-9._+=-]")  # everything else (/, \, NUL, quotes, spaces) -> _
 
@@ -290,12 +293,13 @@ class RunLog:
         self.rows_written += len(rows)
 
     @staticmethod
-    def _chunk(name: str, rows: np.ndarray) -> bytes:
+    def _chunk(name: str, rows: np.ndarray) -> bytes | np.ndarray:
         if name == "ticks.csv":
             return format_rows(TICK_COLUMNS, rows[:, _TICK_IDX])
         if name == "timing.csv":
             return format_rows(TIMING_COLUMNS, rows[:, _TIMING_IDX])
-        return rows.tobytes()
+        # records.npy: the rows' own bytes (C-contiguous), a view, not a copy of them
+        return rows.reshape(-1).view(np.uint8)
 
     def _ensure(self, name: str, head: bytes | None = None) -> None:
         if name in self._files:

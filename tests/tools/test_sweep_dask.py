@@ -10,7 +10,9 @@ is stopped here, on every way out.
 
 One module: one pytest-xdist group (tests/conftest.py), so that the two clusters never run
 at once. Each run is 0.3 s of simulated time without its figures (run.plots = false: no
-test reads them, and drawing them cost ~1 s of a core a run, three times the run itself).
+test reads them, and drawing them cost ~1 s of a core a run, three times the run itself), on
+640 x 512 frames (tests/firmware_host/small_frames.py: a run's scene and ticks cost half),
+but for the killed-worker test, whose kill needs a run in progress when a result comes.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.firmware_host.small_frames import SMALL_FRAMES
 from tools.sweep import cli as sweep_cli
 from tools.sweep import engine, journal, plan, spec, table
 
@@ -34,7 +37,12 @@ CONFIG = "configs/sim.toml"
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _spec_text(runs: int) -> str:
+# no test here is about frames: a quarter of the pixels, the same 10 px/mm (paths O and N fit)
+_SMALL = "\n".join(f'"{k}" = {v}' for k, v in (s.split("=") for s in SMALL_FRAMES))
+
+
+def _spec_text(runs: int, small: bool = True) -> str:
+    frames = _SMALL if small else ""
     return f"""
 [sweep]
 name = "tiny"
@@ -46,6 +54,7 @@ seed = 7
 
 [set]
 "run.plots" = false
+{frames}
 
 [vary]
 "sim.swimmer.speed_gain" = {{ uniform = [0.5, 1.0] }}
@@ -175,7 +184,8 @@ def _busy_worker(out: Path, done: set[str], pids: set[int]) -> tuple[str, int] |
 
 def test_external_cluster_worker_killed_mid_run_is_retried_on_the_other(tmp_path, external_cluster):
     addr, pids = external_cluster
-    s = spec.parse(_spec_text(3))
+    # full frames: a run lasts long enough that a result finds the other worker mid-run
+    s = spec.parse(_spec_text(3, small=False))
     jobs = plan.make_plan(s, CONFIG)
     out = tmp_path / "out"
     said, done, killed = [], set(), []
