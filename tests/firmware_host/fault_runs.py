@@ -111,7 +111,12 @@ def run_with_fault(out: Path, monkeypatch, kind: str, *, realtime: bool) -> Faul
     # the watchdog is not about frames: small ones, on either clock; nor about the wake-up:
     # on the real clock the clock spins at most 0.1 ms before a deadline instead of up to
     # 2 ms (a fifth of a core at 100 Hz; a late start is no miss unless the tick then overruns)
-    spin = ["timing.spin_max_us=100"] if realtime else []
+    # on the real clock the frames are rendered in the loop's process (run.sim_camera_process
+    # = false): a render process costs each run ~0.4 s of start-up and ~0.25 s of CPU, and
+    # the watchdog under test sees the same frames, or none, through FaultyCamera either way
+    # (the render process's own faults: tests/sim_hal/test_camera_process.py; on the real
+    # clock with the watchdog: the timing run and the SIGINT run of test_realtime_loop.py)
+    spin = ["timing.spin_max_us=100", "run.sim_camera_process=false"] if realtime else []
     cfg = session.resolve_config(
         CONFIG, ["run.duration_s=3.0", *SMALL_FRAMES, *WIDE, *spin, *sets], realtime=realtime
     )
