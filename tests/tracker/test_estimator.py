@@ -158,7 +158,13 @@ def test_scalar_filter_matches_filterpy_over_10000_steps_with_wraps_and_misses()
         dx[4] = abs(wrap_angle(est.x[4] - x_ref[4]))  # equal angles either side of +-pi
         worst_x = max(worst_x, float(dx.max()))
         worst_p = max(worst_p, float(np.abs(est.P - p_ref).max()))
-        np.testing.assert_allclose(est.innovation, y_ref, rtol=0.0, atol=1e-9)
+        # what assert_allclose(rtol=0, atol=1e-9) checked at every step, without its ~0.1 ms
+        # a call (over a second of the 10,000 steps): the same shape, no element further
+        # apart, and a NaN fails
+        y_est = est.innovation
+        assert y_est.shape == y_ref.shape == (3,)
+        dy = float(np.abs(y_est - y_ref).max())
+        assert dy <= 1e-9, (t_ns, y_est, y_ref)
     assert worst_x <= 1e-9 and worst_p <= 1e-9, (worst_x, worst_p)
     # the run did exercise what it claims to
     assert wraps > 50 and lost > 500 and no_heading > 500 and long_gaps > 50
