@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import shutil
@@ -17,7 +18,7 @@ from firmware_host.bench_config import BenchConfig
 from hal import CameraCalibration
 from sim_hal import SimCameraParams, SwimmerParams, SwimmerRenderer
 from tests.tools.render_targets import render_checkerboard, render_dish
-from tools import calibrate_camera, calibration_overlay
+from tools import calibrate_camera, calibration_overlay, camera_geometry
 from tools.camera_geometry import board_grid_mm, calibrate_checkerboard, calibrate_rim
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -126,13 +127,36 @@ BOARD_TRUTH = CameraCalibration(7.1, 402.0, 315.5, math.radians(4.0))
 
 
 @pytest.fixture(scope="module")
-def board_png(tmp_path_factory) -> Path:
+def board_file(tmp_path_factory) -> Path:
     """The board of BOARD_TRUTH as a PNG, rendered once for the command-line and overlay
     tests (none of them changes it)."""
     img = render_checkerboard(BOARD_TRUTH, 9, 6, 8.0, SIZE, np.random.default_rng(4), ss=3)
     path = tmp_path_factory.mktemp("board") / "board.png"
     cv2.imwrite(str(path), img)
     return path
+
+
+# find_corners' result per image (its bytes) and board size: the command-line tests read the
+# same PNG five times, and the corner search is ~0.25 s of CPU each (a pure function of them)
+_CORNERS: dict[tuple, np.ndarray | None] = {}
+
+
+@pytest.fixture
+def board_png(board_file, monkeypatch) -> Path:
+    """board_file, with the corner search of an image done once per module: the first test
+    to read it searches, the others get the same corners (a copy)."""
+    search = camera_geometry.find_corners
+
+    def find_once(image: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
+        digest = hashlib.sha256(np.ascontiguousarray(image)).digest()
+        key = (image.shape, image.dtype.str, digest, cols, rows)
+        if key not in _CORNERS:
+            _CORNERS[key] = search(image, cols, rows)
+        got = _CORNERS[key]
+        return None if got is None else got.copy()
+
+    monkeypatch.setattr(camera_geometry, "find_corners", find_once)
+    return board_file
 
 
 def test_cli_writes_the_camera_map_that_run_reads(board_png, tmp_path, capsys):
