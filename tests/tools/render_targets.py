@@ -46,25 +46,43 @@ def render_checkerboard(
     # the grey levels are whole numbers: their sum over the sub-samples is exact in int32, the
     # same sum as in float64 (a third of the time: no float array of levels per sub-sample)
     lut = np.array([PAPER, WHITE, BLACK], dtype=np.int32)  # off the board, light, dark
-    acc = np.zeros((h, w), dtype=np.int32)
-    m, n = np.empty((h, w)), np.empty((h, w))
     offs = (np.arange(ss) + 0.5) / ss - 0.5
-    for du in offs:
-        for dv in offs:
-            # square column and row, 0..cols and 0..rows on the board (floor(.) + 1)
-            np.floor(np.add(bx, (c * du + s * dv) * sq_per_px, out=m), out=m)
-            np.floor(np.add(by, (-s * du + c * dv) * sq_per_px, out=n), out=n)
-            mi, ni = m.astype(np.int32), n.astype(np.int32)  # |.| < 2**31: pixels, not mm
-            mi += 1
-            ni += 1
-            on = (mi >= 0) & (mi <= cols) & (ni >= 0) & (ni <= rows)
-            mi += ni
-            mi &= 1
-            dark = mi == 0
-            dark &= on
-            acc += lut[on.view(np.int8) + dark.view(np.int8)]
+    shifts = [((c * du + s * dv) * sq_per_px, (-s * du + c * dv) * sq_per_px)
+              for du in offs for dv in offs]  # fmt: skip
+    # A pixel whose sub-samples all fall in one square (or all off the board) sums ss * ss
+    # times that square's level: bx + a is monotonic in a (IEEE rounding is), so the
+    # smallest and the largest shift giving the same floor make every shift give it. Only
+    # the other pixels, along the squares' edges (2-5 % of the image), are sampled one
+    # sub-sample at a time, by the same operations as before on those pixels alone.
+    (a_lo, b_lo), (a_hi, b_hi) = np.min(shifts, axis=0), np.max(shifts, axis=0)
+    m_lo, n_lo = np.floor(bx + a_lo), np.floor(by + b_lo)
+    edge = (m_lo != np.floor(bx + a_hi)) | (n_lo != np.floor(by + b_hi))
+    acc = (ss * ss) * _levels(m_lo, n_lo, cols, rows, lut)
+    bx_e, by_e = bx[edge], by[edge]
+    acc_e = np.zeros(bx_e.shape, dtype=np.int32)
+    m, n = np.empty(bx_e.shape), np.empty(bx_e.shape)
+    for a, b in shifts:
+        # square column and row, 0..cols and 0..rows on the board (floor(.) + 1)
+        np.floor(np.add(bx_e, a, out=m), out=m)
+        np.floor(np.add(by_e, b, out=n), out=n)
+        acc_e += _levels(m, n, cols, rows, lut)
+    acc[edge] = acc_e
     img = acc / (ss * ss) + rng.normal(0.0, noise, acc.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def _levels(m: np.ndarray, n: np.ndarray, cols: int, rows: int, lut: np.ndarray) -> np.ndarray:
+    """The grey level (int32) at square column floor m, row floor n of the board's
+    coordinates: dark where m + n is even on the board, light where odd, paper off it."""
+    mi, ni = m.astype(np.int32), n.astype(np.int32)  # |.| < 2**31: pixels, not mm
+    mi += 1
+    ni += 1
+    on = (mi >= 0) & (mi <= cols) & (ni >= 0) & (ni <= rows)
+    mi += ni
+    mi &= 1
+    dark = mi == 0
+    dark &= on
+    return lut[on.view(np.int8) + dark.view(np.int8)]
 
 
 def render_dish(
