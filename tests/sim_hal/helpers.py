@@ -46,7 +46,12 @@ def darkest_blob_centroid(img: np.ndarray, water_gray: float) -> tuple[float, fl
     _, labels = cv2.connectedComponents(mask, connectivity=8)
     v_min, u_min = np.unravel_index(int(np.argmin(img)), img.shape)
     blob = labels == labels[v_min, u_min]
-    w = np.where(blob, water_gray - img.astype(np.float64), 0.0)
-    vs, us = np.indices(img.shape)
+    # the sums over the blob's bounding box (every other pixel weighs 0): a swimmer's
+    # window, not float64 arrays of the whole frame (~18 -> ~3 ms a call at 1280 x 1024)
+    u0, v0, bw, bh = cv2.boundingRect(blob.view(np.uint8))
+    win = np.s_[v0 : v0 + bh, u0 : u0 + bw]
+    w = np.where(blob[win], water_gray - img[win].astype(np.float64), 0.0)
     s = w.sum()
-    return float((w * us).sum() / s), float((w * vs).sum() / s)
+    us = np.arange(u0, u0 + bw, dtype=np.float64)
+    vs = np.arange(v0, v0 + bh, dtype=np.float64)
+    return float((w.sum(axis=0) @ us) / s), float((w.sum(axis=1) @ vs) / s)
