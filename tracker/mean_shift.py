@@ -68,12 +68,17 @@ def mean_shift(
     off = model.offsets
     n_off = off.size
     bins = model.bins
-    # w_i lookup: bin index -> sqrt(Q'_u / P_u(Y)), padded to the 256 entries cv2.LUT takes
-    ratio_lut = np.zeros(256, np.float32)
+    # the model's scratch (one allocation per model, not per update): w_i lookup bin index
+    # -> sqrt(Q'_u / P_u(Y)), padded to the 256 entries cv2.LUT takes; the kernel weights;
+    # the GEMM's right-hand side [X_j - Y, 1]
+    ratio_lut = model.ratio_lut
     kbuf = model.kernel_buffer
-    dbuf = np.ones((off.size, 2), np.float32)
+    dbuf = model.shift_buffer
+    qw, v = model.qw, model.v
     tol2 = p.shift_tolerance_px * p.shift_tolerance_px
-    rho, it = 0.0, 0
+    # P_u(Y) of the last step; rho (eq. 10) is computed once, of the step the loop ends on
+    pu_last = None
+    it = 0
     while it < p.max_iterations:
         it += 1
         ix, iy = round(yx), round(yy)
@@ -97,10 +102,9 @@ def mean_shift(
         if total <= _EPS:
             break
         pu /= total
-        # P'(Y) = sum_u sqrt(P'_u(Y) Q'_u), eq. (10), on the background-weighted models
-        rho = bhattacharyya(weighted_model(pu, model.v), model.qw)
+        pu_last = pu
         # w_i = sqrt(Q'_u / P_u(Y)) at b(X_i), eq. (11); g = 1 inside the kernel, 0 outside
-        ratio_lut[:bins] = np.sqrt(model.qw / np.maximum(pu, _EPS))
+        ratio_lut[:bins] = np.sqrt(qw / np.maximum(pu, _EPS))
         _, g = cv2.threshold(k, 0.0, 1.0, cv2.THRESH_BINARY)
         w = cv2.multiply(cv2.LUT(b, ratio_lut), g)
         # column 0: sum_j w_ij (X_j - Y)_x, column 1: sum_j w_ij, per row i (one small GEMM)
@@ -117,6 +121,8 @@ def mean_shift(
         yy = min(max(yy + my, y_lo), y_hi)
         if mx * mx + my * my < tol2:
             break
+    # P'(Y) = sum_u sqrt(P'_u(Y) Q'_u), eq. (10), on the background-weighted models
+    rho = 0.0 if pu_last is None else bhattacharyya(weighted_model(pu_last, v), qw)
     return MeanShiftFix(float(yx + ox), float(yy + oy), rho, it, float(level))
 
 

@@ -25,7 +25,7 @@ from tracker.mean_shift import MeanShift, mean_shift
 from tracker.params import MSFTMParams
 from tracker.redetect import headings_to_try
 from tracker.result import TrackResult
-from tracker.scale import SizeTracker, probe_shape, seen_size
+from tracker.scale import SizeTracker, median, probe_shape, seen_size
 from tracker.target import DARK, BodyPose, TargetModel, TrackerInitError, measure_body
 from tracker.template import TemplateModel, match
 
@@ -287,7 +287,7 @@ class MSFTM(MeanShift):
         # less than half of that edge), so shadowed water does not count as body
         t = 2
         edges = (patch[:t], patch[-t:], patch[:, :t], patch[:, -t:])
-        top, bottom, left, right = (float(np.median(e)) for e in edges)
+        top, bottom, left, right = (median(e) for e in edges)
         level = 0.25 * (top + bottom + left + right)
         even = _SIZE_EVEN_LIGHT * level * max(1.0, pw / _SIZE_EVEN_LIGHT_PX)
         if max(top, bottom, left, right) - min(top, bottom, left, right) > even:

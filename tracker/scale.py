@@ -40,6 +40,18 @@ def probe_shape(length_px: float, width_px: float) -> tuple[int, int]:
     )
 
 
+def median(a: np.ndarray) -> float:
+    """np.median of an integer array (the mean of the two middle values for an even count),
+    without its Python overhead (a sort of a few hundred values costs less than np.median's
+    dispatch): the probe takes six medians on every probed frame. RT-safe."""
+    s = np.sort(a, axis=None)
+    n = s.size
+    if n % 2:
+        return float(s[n // 2])
+    # as np.median: the two middle values' mean, in float64 (exact for integers)
+    return (float(s[n // 2 - 1]) + float(s[n // 2])) / 2.0
+
+
 def _extents(mask: np.ndarray) -> np.ndarray:
     """Per row: last - first + 1 of its True pixels (0 for a row without any)."""
     w = mask.shape[1]
@@ -64,8 +76,8 @@ def seen_size(body: np.ndarray) -> tuple[float, float] | None:
     half_l = max(1.0, _WIDTH_BAND_FRACTION * 0.5 * (cols[-1] - cols[0] + 1))
     r0, r1 = max(math.floor(cv - half_w), 0), min(math.ceil(cv + half_w) + 1, h)
     c0, c1 = max(math.floor(cu - half_l), 0), min(math.ceil(cu + half_l) + 1, w)
-    length = float(np.median(_extents(body[r0:r1])))
-    width = float(np.median(_extents(body[:, c0:c1].T)))
+    length = median(_extents(body[r0:r1]))
+    width = median(_extents(body[:, c0:c1].T))
     if length < 1.0 or width < 1.0:
         return None
     return length, width

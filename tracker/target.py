@@ -285,6 +285,10 @@ class TargetModel:
         self.offsets = np.arange(-self.half, self.half + 1, dtype=np.float32)
         # scratch for the kernel weights of one mean-shift step (tracker.mean_shift)
         self.kernel_buffer = np.empty((self.offsets.size, self.offsets.size), np.float32)
+        # ... its w_i lookup (bins used, padded to cv2.LUT's 256) and its GEMM's right-hand
+        # side (column 0 rewritten each step, column 1 stays ones)
+        self.ratio_lut = np.zeros(256, np.float32)
+        self.shift_buffer = np.ones((self.offsets.size, 2), np.float32)
         # water level on the same strips that each update uses (illumination reference)
         cxi, cyi = round(body.cx), round(body.cy)
         lv, _, _ = self._square(image, cxi, cyi, self.level_half)
