@@ -39,7 +39,8 @@ def darkness(patch: np.ndarray, threshold: float, polarity: int = 1) -> np.ndarr
 
     A graded weight (not a binary mask) keeps the partial-coverage edge pixels, which is what
     makes the centroid and the axis sub-pixel accurate. RT-safe."""
-    d = np.float32(threshold) - patch.astype(np.float32)
+    # the patch converted to float32 inside the subtraction (no float32 copy of it first)
+    d = np.subtract(np.float32(threshold), patch, dtype=np.float32)
     if polarity < 0:
         np.negative(d, out=d)
     np.maximum(d, 0.0, out=d)

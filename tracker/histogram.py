@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 _EPS = 1e-12
+# the 256 gray levels of a uint8 pixel (bin_lut runs on every update: made once)
+_GRAY_LEVELS = np.arange(256, dtype=np.float32)
 
 
 def epanechnikov(r2: np.ndarray) -> np.ndarray:
@@ -21,7 +23,7 @@ def bin_lut(bins: int, gain: float = 1.0) -> np.ndarray:
 
     The gain puts a frame taken under other illumination back on the first frame's gray scale
     (the histograms of eqs. 8 and 9 are then comparable). RT-safe (256 entries)."""
-    levels = np.arange(256, dtype=np.float32) * np.float32(gain * bins / 256.0)
+    levels = _GRAY_LEVELS * np.float32(gain * bins / 256.0)
     return np.minimum(levels.astype(np.intp), bins - 1).astype(np.uint8)
 
 

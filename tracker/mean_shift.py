@@ -79,18 +79,20 @@ def mean_shift(
     # P_u(Y) of the last step; rho (eq. 10) is computed once, of the step the loop ends on
     pu_last = None
     it = 0
-    while it < p.max_iterations:
+    roi_h, roi_w = roi.shape
+    f32, max_it = np.float32, p.max_iterations
+    while it < max_it:
         it += 1
         ix, iy = round(yx), round(yy)
         c0, r0 = max(ix - half, 0), max(iy - half, 0)
-        c1, r1 = min(ix + half + 1, roi.shape[1]), min(iy + half + 1, roi.shape[0])
+        c1, r1 = min(ix + half + 1, roi_w), min(iy + half + 1, roi_h)
         if c1 <= c0 or r1 <= r0:
             # the kernel lies off the ROI (a seed off the frame's edge): nothing to weigh
             break
         b = b_roi[r0:r1, c0:c1]
         # X_i - Y for the window's columns and rows
-        dx = off[c0 - ix + half : n_off - (ix + half + 1 - c1)] + np.float32(ix - yx)
-        dy = off[r0 - iy + half : n_off - (iy + half + 1 - r1)] + np.float32(iy - yy)
+        dx = off[c0 - ix + half : n_off - (ix + half + 1 - c1)] + f32(ix - yx)
+        dy = off[r0 - iy + half : n_off - (iy + half + 1 - r1)] + f32(iy - yy)
         # k(||(Y - X_i) / h||^2) = max(1 - dx^2 / h^2 - dy^2 / h^2, 0), Epanechnikov (separable
         # up to the clip, so one broadcast pass into the model's buffer)
         k = kbuf[: r1 - r0, : c1 - c0]

@@ -219,9 +219,14 @@ class MSFTM(MeanShift):
         t = self.template.current
         m = self.model
         assert m is not None
-        s = m.polarity
-        water_t = s * (t - m.body_threshold(border_level(t), _WATER_FRACTION)) > 0.0
-        foreign = water_t & (s * (m.body_threshold(level, _BODY_FRACTION) - sub) > 0.0)
+        # s (t - thr) > 0 and s (thr - sub) > 0 as comparisons (no temporaries): the same
+        # as the subtractions in the same promoted type (a - b > 0 exactly when a > b)
+        thr_t = m.body_threshold(border_level(t), _WATER_FRACTION)
+        thr_sub = m.body_threshold(level, _BODY_FRACTION)
+        if m.polarity == DARK:
+            foreign = (t > thr_t) & (sub < thr_sub)
+        else:
+            foreign = (t < thr_t) & (sub > thr_sub)
         return self._footprint * ~foreign
 
     def _match_at(
