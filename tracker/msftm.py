@@ -305,7 +305,8 @@ class MSFTM(MeanShift):
         water = np.float32(level) + gu * uu[None, :] + gv * vv[:, None]
         # a pixel is body beyond contrast_fraction of the body's contrast from its water
         thr = water * np.float32(1.0 - m.polarity * self.params.contrast_fraction * m.contrast_rel)
-        return seen_size(m.polarity * (thr - patch.astype(np.float32)) > 0.0)
+        # s (thr - I) > 0 as a comparison, the uint8 patch promoted to float32 as before
+        return seen_size(patch < thr if m.polarity == DARK else patch > thr)
 
     def _size_moving(self) -> bool:
         """The smoothed seen size has moved off the model's by more than _SIZE_MOVING."""
