@@ -80,12 +80,25 @@ def border_level(gray: np.ndarray, thickness: int = 2) -> float:
 
     The median of the four strips ignores one strip that crosses a dark object (the dish rim,
     the body itself near a corner). RT-safe."""
-    t = max(1, min(thickness, gray.shape[0] // 2, gray.shape[1] // 2))
-    strips = (
-        cv2.mean(gray[:t, :])[0],
-        cv2.mean(gray[-t:, :])[0],
-        cv2.mean(gray[:, :t])[0],
-        cv2.mean(gray[:, -t:])[0],
-    )
+    h, w = gray.shape[:2]
+    t = max(1, min(thickness, h // 2, w // 2))
+    if gray.dtype == np.uint8 and gray.ndim == 2:
+        # cv2.mean's own value, sum * (1 / n), from cv2.sumElems (its sum of uint8 is exact):
+        # cv2.mean costs ~3.5 us on a column strip, sumElems ~0.9 (every update takes one)
+        row, col = 1.0 / (t * w), 1.0 / (t * h)
+        strips = (
+            cv2.sumElems(gray[:t, :])[0] * row,
+            cv2.sumElems(gray[-t:, :])[0] * row,
+            cv2.sumElems(gray[:, :t])[0] * col,
+            cv2.sumElems(gray[:, -t:])[0] * col,
+        )
+    else:
+        # (float T_k: cv2.mean's sum is not sumElems' exact one; kept as it is)
+        strips = (
+            cv2.mean(gray[:t, :])[0],
+            cv2.mean(gray[-t:, :])[0],
+            cv2.mean(gray[:, :t])[0],
+            cv2.mean(gray[:, -t:])[0],
+        )
     s = sorted(strips)
     return 0.5 * (s[1] + s[2])
