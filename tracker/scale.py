@@ -44,7 +44,8 @@ def median(a: np.ndarray) -> float:
     """np.median of an integer array (the mean of the two middle values for an even count),
     without its Python overhead (a sort of a few hundred values costs less than np.median's
     dispatch): the probe takes six medians on every probed frame. RT-safe."""
-    s = np.sort(a, axis=None)
+    s = a.flatten()  # a copy, sorted in place (np.sort's wrapper costs as much as the sort)
+    s.sort()
     n = s.size
     if n % 2:
         return float(s[n // 2])
@@ -55,8 +56,8 @@ def median(a: np.ndarray) -> float:
 def _extents(mask: np.ndarray) -> np.ndarray:
     """Per row: last - first + 1 of its True pixels (0 for a row without any)."""
     w = mask.shape[1]
-    first = np.argmax(mask, axis=1)
-    last = w - 1 - np.argmax(mask[:, ::-1], axis=1)
+    first = mask.argmax(axis=1)
+    last = w - 1 - mask[:, ::-1].argmax(axis=1)
     return np.where(mask.any(axis=1), last - first + 1, 0)
 
 
