@@ -68,24 +68,31 @@ def mean_shift(
     off = model.offsets
     n_off = off.size
     bins = model.bins
-    # w_i lookup: bin index -> sqrt(Q'_u / P_u(Y)), padded to the 256 entries cv2.LUT takes
-    ratio_lut = np.zeros(256, np.float32)
+    # the model's scratch (one allocation per model, not per update): w_i lookup bin index
+    # -> sqrt(Q'_u / P_u(Y)), padded to the 256 entries cv2.LUT takes; the kernel weights;
+    # the GEMM's right-hand side [X_j - Y, 1]
+    ratio_lut = model.ratio_lut
     kbuf = model.kernel_buffer
-    dbuf = np.ones((off.size, 2), np.float32)
+    dbuf = model.shift_buffer
+    qw, v = model.qw, model.v
     tol2 = p.shift_tolerance_px * p.shift_tolerance_px
-    rho, it = 0.0, 0
-    while it < p.max_iterations:
+    # P_u(Y) of the last step; rho (eq. 10) is computed once, of the step the loop ends on
+    pu_last = None
+    it = 0
+    roi_h, roi_w = roi.shape
+    f32, max_it = np.float32, p.max_iterations
+    while it < max_it:
         it += 1
         ix, iy = round(yx), round(yy)
         c0, r0 = max(ix - half, 0), max(iy - half, 0)
-        c1, r1 = min(ix + half + 1, roi.shape[1]), min(iy + half + 1, roi.shape[0])
+        c1, r1 = min(ix + half + 1, roi_w), min(iy + half + 1, roi_h)
         if c1 <= c0 or r1 <= r0:
             # the kernel lies off the ROI (a seed off the frame's edge): nothing to weigh
             break
         b = b_roi[r0:r1, c0:c1]
         # X_i - Y for the window's columns and rows
-        dx = off[c0 - ix + half : n_off - (ix + half + 1 - c1)] + np.float32(ix - yx)
-        dy = off[r0 - iy + half : n_off - (iy + half + 1 - r1)] + np.float32(iy - yy)
+        dx = off[c0 - ix + half : n_off - (ix + half + 1 - c1)] + f32(ix - yx)
+        dy = off[r0 - iy + half : n_off - (iy + half + 1 - r1)] + f32(iy - yy)
         # k(||(Y - X_i) / h||^2) = max(1 - dx^2 / h^2 - dy^2 / h^2, 0), Epanechnikov (separable
         # up to the clip, so one broadcast pass into the model's buffer)
         k = kbuf[: r1 - r0, : c1 - c0]
@@ -97,10 +104,9 @@ def mean_shift(
         if total <= _EPS:
             break
         pu /= total
-        # P'(Y) = sum_u sqrt(P'_u(Y) Q'_u), eq. (10), on the background-weighted models
-        rho = bhattacharyya(weighted_model(pu, model.v), model.qw)
+        pu_last = pu
         # w_i = sqrt(Q'_u / P_u(Y)) at b(X_i), eq. (11); g = 1 inside the kernel, 0 outside
-        ratio_lut[:bins] = np.sqrt(model.qw / np.maximum(pu, _EPS))
+        ratio_lut[:bins] = np.sqrt(qw / np.maximum(pu, _EPS))
         _, g = cv2.threshold(k, 0.0, 1.0, cv2.THRESH_BINARY)
         w = cv2.multiply(cv2.LUT(b, ratio_lut), g)
         # column 0: sum_j w_ij (X_j - Y)_x, column 1: sum_j w_ij, per row i (one small GEMM)
@@ -117,6 +123,8 @@ def mean_shift(
         yy = min(max(yy + my, y_lo), y_hi)
         if mx * mx + my * my < tol2:
             break
+    # P'(Y) = sum_u sqrt(P'_u(Y) Q'_u), eq. (10), on the background-weighted models
+    rho = 0.0 if pu_last is None else bhattacharyya(weighted_model(pu_last, v), qw)
     return MeanShiftFix(float(yx + ox), float(yy + oy), rho, it, float(level))
 
 

@@ -25,7 +25,7 @@ from tracker.mean_shift import MeanShift, mean_shift
 from tracker.params import MSFTMParams
 from tracker.redetect import headings_to_try
 from tracker.result import TrackResult
-from tracker.scale import SizeTracker, probe_shape, seen_size
+from tracker.scale import SizeTracker, median, probe_shape, seen_size
 from tracker.target import DARK, BodyPose, TargetModel, TrackerInitError, measure_body
 from tracker.template import TemplateModel, match
 
@@ -219,9 +219,14 @@ class MSFTM(MeanShift):
         t = self.template.current
         m = self.model
         assert m is not None
-        s = m.polarity
-        water_t = s * (t - m.body_threshold(border_level(t), _WATER_FRACTION)) > 0.0
-        foreign = water_t & (s * (m.body_threshold(level, _BODY_FRACTION) - sub) > 0.0)
+        # s (t - thr) > 0 and s (thr - sub) > 0 as comparisons (no temporaries): the same
+        # as the subtractions in the same promoted type (a - b > 0 exactly when a > b)
+        thr_t = m.body_threshold(border_level(t), _WATER_FRACTION)
+        thr_sub = m.body_threshold(level, _BODY_FRACTION)
+        if m.polarity == DARK:
+            foreign = (t > thr_t) & (sub < thr_sub)
+        else:
+            foreign = (t < thr_t) & (sub > thr_sub)
         return self._footprint * ~foreign
 
     def _match_at(
@@ -287,7 +292,7 @@ class MSFTM(MeanShift):
         # less than half of that edge), so shadowed water does not count as body
         t = 2
         edges = (patch[:t], patch[-t:], patch[:, :t], patch[:, -t:])
-        top, bottom, left, right = (float(np.median(e)) for e in edges)
+        top, bottom, left, right = (median(e) for e in edges)
         level = 0.25 * (top + bottom + left + right)
         even = _SIZE_EVEN_LIGHT * level * max(1.0, pw / _SIZE_EVEN_LIGHT_PX)
         if max(top, bottom, left, right) - min(top, bottom, left, right) > even:
@@ -300,7 +305,8 @@ class MSFTM(MeanShift):
         water = np.float32(level) + gu * uu[None, :] + gv * vv[:, None]
         # a pixel is body beyond contrast_fraction of the body's contrast from its water
         thr = water * np.float32(1.0 - m.polarity * self.params.contrast_fraction * m.contrast_rel)
-        return seen_size(m.polarity * (thr - patch.astype(np.float32)) > 0.0)
+        # s (thr - I) > 0 as a comparison, the uint8 patch promoted to float32 as before
+        return seen_size(patch < thr if m.polarity == DARK else patch > thr)
 
     def _size_moving(self) -> bool:
         """The smoothed seen size has moved off the model's by more than _SIZE_MOVING."""
