@@ -71,19 +71,28 @@ def console(fake, page):
     )
     gen = fake.reset(keep_clients=True)
     page.evaluate("s => { window.__seq0 = s; }", seq)  # wait_sent counts what follows
-    wait_js(page, "g => (window.__consoleTest.state().tick || {}).test_gen === g", arg=gen)
-    # a frame shown after the reset: frames flow (the page was never reloaded, and so had
-    # shown frames long before)
-    shown = page.evaluate("window.__consoleTest.state().framesShown")
-    wait_js(page, "n => window.__consoleTest.state().framesShown >= n + 1", arg=shown)
-    # the status panel shows the reset telemetry (it redraws at 10 Hz)
-    wait_js(
-        page,
-        "document.getElementById('state').textContent === 'RUNNING'"
-        " && document.getElementById('lost').hidden"
-        " && document.getElementById('safepanel').hidden",
-    )
+    # One wait for three conditions, which come in their own time (a tick each 50 ms, a frame
+    # each 100 ms, the status panel at 10 Hz): waited one after the other they took the sum,
+    # with the page drawing all along. The page shows the reset telemetry (its tick carries
+    # the new generation), then a frame shown after that one: frames flow (the page was never
+    # reloaded, and so had shown frames long before); and the status panel shows the reset
+    # telemetry.
+    wait_js(page, RESET_SHOWN_JS, arg=gen)
     return page
+
+
+RESET_SHOWN_JS = """g => {
+  const s = window.__consoleTest.state();
+  if ((s.tick || {}).test_gen !== g) return false;
+  if (window.__resetGen !== g) {  // the first poll that sees the reset tick
+    window.__resetGen = g;
+    window.__resetFrames = s.framesShown;
+  }
+  return s.framesShown >= window.__resetFrames + 1
+    && document.getElementById('state').textContent === 'RUNNING'
+    && document.getElementById('lost').hidden
+    && document.getElementById('safepanel').hidden;
+}"""
 
 
 def wait_sent(fake, page, kind, n=1):
@@ -341,8 +350,15 @@ def test_heartbeat_and_its_loss(console, fake):
     console.check("#manual")
     wait_sent(fake, console, "MANUAL_INPUT", 2)
     console.evaluate("window.__consoleTest.pauseHeartbeat()")
-    # after the pause, neither heartbeats nor manual input leave the page
-    console.wait_for_timeout(100)  # let a message already on the wire arrive
+    # after the pause, neither heartbeats nor manual input leave the page: once the server
+    # holds the last command the page sent before it (a message already on the wire)
+    last = last_seq(console)
+    for _ in range(200):
+        if any(c.get("seq", 0) >= last for c in fake.sent()):
+            break
+        console.wait_for_timeout(10)
+    else:
+        raise AssertionError(f"server never got the page's command #{last}")
     hb, mi = len(fake.sent("HEARTBEAT")), len(fake.sent("MANUAL_INPUT"))
     console.wait_for_timeout(400)
     assert (len(fake.sent("HEARTBEAT")), len(fake.sent("MANUAL_INPUT"))) == (hb, mi)
