@@ -27,8 +27,8 @@ from dataclasses import asdict
 from pathlib import Path
 
 from firmware_host.console.ring import FrameRing, RecordRing, ShmRecordSink, frame_slots
-from firmware_host.console.server import ServerSpec, is_loopback
 from firmware_host.console.slot import CommandSlot, ShmCommandSource
+from firmware_host.console.spec import ServerSpec, is_loopback
 from firmware_host.console.validate import Limits
 
 FRAMES_PER_S = 20.0  # copied into the frame ring: the browser is asked for >= 15

@@ -27,7 +27,6 @@ import struct
 import sys
 import time
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +37,7 @@ from firmware_host.console.history import list_runs, safe_run_file
 from firmware_host.console.recorder import ConsoleRecorder, disk_free_bytes
 from firmware_host.console.ring import FrameRing, RecordRing
 from firmware_host.console.slot import CommandSlot
+from firmware_host.console.spec import ServerSpec, is_loopback
 from firmware_host.console.validate import Invalid, Limits, check
 from firmware_host.ticklog import IDX, PHASE_NAMES, RECORD_FIELDS, STATE_NAMES
 
@@ -57,30 +57,6 @@ _REPLACEABLE = (Kind.HEARTBEAT, Kind.MANUAL_INPUT)  # only the newest one matter
 _SAFE_RE = re.compile(r"-> SAFE: (.*)$")
 _PX_PAIRS = (("meas", "meas_x_mm", "meas_y_mm"), ("est", "est_x_mm", "est_y_mm"),
              ("ref", "ref_x_mm", "ref_y_mm"))  # fmt: skip
-
-
-@dataclass
-class ServerSpec:
-    """Everything the server process needs, as JSON (written by app.py)."""
-
-    records: str  # shared-memory block names
-    frames: str
-    slot: str
-    limits: dict
-    out_dir: str = "runs"
-    run_dir: str = ""  # this run's folder: events.log is read from there
-    host: str = "127.0.0.1"
-    port: int = 8080
-    token: str | None = None
-    clock_origin_ns: int = 0  # the loop clock's zero on time.perf_counter_ns
-    path_name: str = ""
-    path_points_px: list | None = None
-    record_fps_hz: float = 0.0  # frames a second while recording (0: limits' rate_hz)
-    record_max_s: float = 600.0  # run.console_record_max_s
-
-
-def is_loopback(host: str) -> bool:
-    return host in ("127.0.0.1", "localhost", "::1") or host.startswith("127.")
 
 
 def _num(x: float):
