@@ -32,6 +32,10 @@ XDIST_GROUPS = {
     "tests/firmware_host/test_closed_loop.py": "sim_reference",
     "tests/firmware_host/test_servo_scenarios.py": "sim_reference",
     "tests/firmware_host/test_servo_scenarios.py::test_stressed": "sim_stressed",
+    # one Chromium and one Playwright driver for both browser modules (the session's browser,
+    # tests/firmware_host/console/conftest.py): ~2-3 s of CPU less than one each
+    "tests/firmware_host/console/test_browser_stack.py": "browser",
+    "tests/firmware_host/console/test_browser_page.py": "browser",
     # two independent closed loops: one worker each
     "tests/tracker/test_closed_loop_appearance.py::test_a_swimmer_of_another_look_completes"
     "_path_o_like_the_reference[low_contrast]": "appearance_low_contrast",
@@ -45,9 +49,8 @@ XDIST_GROUPS = {
 # depends on these figures.
 GROUP_COST_S = {
     "realtime": 42,  # the wall clock: 20 s run, 12 fault runs, the SIGINT run, the 2 s audit
-    "tests/firmware_host/console/test_browser_stack.py": 18,  # a live console run, one page
+    "browser": 22,  # a live console run and the page against a scripted server
     "sim_reference": 13,
-    "tests/firmware_host/console/test_browser_page.py": 10,  # one page for the module
     "sim_stressed": 8,
     "tests/tools/test_sweep_dask.py": 7,  # two Dask clusters, 8 short runs
     "tests/firmware_host/test_ticklog.py": 7,  # 10^7 rows in a subprocess
