@@ -146,7 +146,8 @@ def test_an_audit_at_168_hz_runs_the_camera_at_168_fps_and_writes_every_file(tmp
     out = tmp_path / "a168"
     # a stall of the shared machine must not end the run early: the timing is under test
     wide = ["--set", "safety.tick_hard_limit_ms=1000", "--set", "safety.stale_frame_s=1.0"]
-    rc = main(["--config", CONFIG, "--rate", "168", "--duration", "2", "--out", str(out),
+    # one second of run: the rate, the files and the report are under test, not the figures
+    rc = main(["--config", CONFIG, "--rate", "168", "--duration", "1", "--out", str(out),
                "--probe-s", "1", *wide])  # fmt: skip
     a = json.loads((out / "audit.json").read_text())
     assert rc == (0 if a["pass"] else 1)
@@ -155,7 +156,7 @@ def test_an_audit_at_168_hz_runs_the_camera_at_168_fps_and_writes_every_file(tmp
     assert cfg["run"]["realtime"] is True
     assert a["rate_hz"] == pytest.approx(168.0, abs=1e-3)
     assert a["period_ns"] == round(1e9 / 168.0)
-    assert a["periods"] == int(2e9 / a["period_ns"])  # 335: 336 periods are 2.000000016 s
+    assert a["periods"] == int(1e9 / a["period_ns"])  # 167: 168 periods are 1.000000008 s
     assert a["final_state"] == "STOPPED"
     for key in ("p50", "p99", "p99.9", "max"):
         assert key in a["jitter_ms"] and key in a["latency_ms"]
