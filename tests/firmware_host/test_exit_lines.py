@@ -22,19 +22,21 @@ def test_a_signal_before_the_loop_is_an_operator_stop_said_in_words(
     tmp_path, capsys, monkeypatch, signum, words
 ):
     def build(cfg, start):  # the signal arrives while the bench is being built
-        # The handler in place is called as the interpreter calls it on a signal: Python's
-        # default_int_handler for SIGINT (as in any fresh `python -m firmware_host`
-        # process), the CLI's own for SIGTERM. Not os.kill to our own pid (another thread
-        # may take it, handled a few bytecodes later), nor signal.raise_signal: in 2 of 4
-        # make tests of 4cd0896 (fresh clones, an xdist worker after other modules) its
-        # SIGINT handler had not run when it returned (cause not found); a real signal's way
-        # to the handler is test_realtime_loop.py's SIGINT run, in a process of its own.
-        signal.getsignal(signum)(signum, None)
+        # raise_signal runs the handler before it returns (os.kill to our own pid may be taken
+        # by another thread and handled a few bytecodes later, after the raise below)
+        signal.raise_signal(signum)
         raise AssertionError("the signal should have ended the run before this")
 
     monkeypatch.setattr(session, "build_devices", build)
     before = signal.getsignal(signal.SIGTERM)
     argv = ["run", "--config", "configs/sim.toml", "--path", "O", "--out", str(tmp_path)]
-    assert main(argv) == 3
+    # SIGINT as any fresh `python -m firmware_host` process has it (Python's default handler):
+    # on an xdist worker something before this test can leave it ignored (4 of 6 make tests of
+    # 4cd0896-504af78 failed here with SIGINT at SIG_IGN or SIG_DFL; which module, not found)
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        assert main(argv) == 3
+    finally:
+        signal.signal(signal.SIGINT, old_int)
     assert capsys.readouterr().err.strip().splitlines()[-1] == words
     assert signal.getsignal(signal.SIGTERM) == before  # the CLI gave SIGTERM back
