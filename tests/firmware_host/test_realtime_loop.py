@@ -145,7 +145,9 @@ def test_the_realtime_run_covers_the_duration_at_1280_x_1024(rt_run):
 def test_tick_start_jitter_p99_is_within_1_ms(rt_run, judged):
     result = rt_run.result
     jitter = _ms(result, "start_late_us")
-    assert jitter.size >= 0.99 * result.periods
+    # every tick logs its start (a period skipped after an overrun has no tick: a stall of
+    # the machine skips a run of them, counted by the deadline-miss test, not here)
+    assert jitter.size >= 0.99 * result.ticks.n
     if not result.realtime.get("sched_fifo"):
         pytest.skip("the OS refused SCHED_FIFO: the wake-up jitter is the ordinary scheduler's")
     _enough_judged(judged)
