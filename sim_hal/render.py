@@ -112,12 +112,6 @@ class SwimmerRenderer:
         self._hw_px = 0.5 * swimmer.width_mm * k
         self._hj0_px = 0.5 * swimmer.joint_length_mm * k
         self._k = k
-        # what _pose reads per pose, looked up once
-        self._lens = camera_cal.has_lens
-        self._rot_cos, self._rot_sin = (
-            math.cos(camera_cal.rotation_rad),
-            math.sin(camera_cal.rotation_rad),
-        )
         self._helix = camera.helix_pitch_mm > 0.0
         self._exposure_s = camera.exposure_ms * 1e-3
         self._taus_cache: dict[int, tuple[float, ...]] = {}
@@ -167,15 +161,8 @@ class SwimmerRenderer:
         sp = math.sin(phase_rad)
         w = sw.wobble_mm * field_scale * sp * size_scale
         # the wobble is sideways: along the body's normal (-sin, cos)
-        xw, yw = x_mm - w * math.sin(heading_rad), y_mm + w * math.cos(heading_rad)
-        cal = self.cal
-        if self._lens:
-            cu, cv = cal.to_px(xw, yw)
-        else:  # cal.to_px without a lens, written out (several poses a frame)
-            rc, rs, k = self._rot_cos, self._rot_sin, self._k
-            cu = cal.u0_px + k * (rc * xw - rs * yw)
-            cv = cal.v0_px + k * (rs * xw + rc * yw)
-        hd = heading_rad + cal.rotation_rad  # cal.heading_to_px(heading_rad)
+        cu, cv = self.cal.to_px(x_mm - w * math.sin(heading_rad), y_mm + w * math.cos(heading_rad))
+        hd = self.cal.heading_to_px(heading_rad)
         c, s = math.cos(hd), math.sin(hd)
         # the axis tilted out of the image plane is seen shorter by cos(tilt); the size scale
         # is the magnification (focus, zoom)
