@@ -27,7 +27,7 @@ import numpy as np
 
 from firmware_host.commands import CommandSource, RecordSink
 from firmware_host.devices import Capabilities, Devices
-from firmware_host.realtime import GcPolicy, RealtimeMode, opencv_on_one_thread
+from firmware_host.realtime import GcPolicy, RealtimeMode, RunQueueWait, opencv_on_one_thread
 from firmware_host.run_params import TimingParams
 from firmware_host.runlog import RunLog
 from firmware_host.safety import Safety, State
@@ -39,6 +39,12 @@ from firmware_host.watchdog import Watchdog
 from hal import CoilCalibration
 
 __all__ = ["ClosedLoop", "Devices", "LoopResult"]
+
+_START_LATE, _RUNQ_WAIT = IDX["start_late_us"], IDX["runq_wait_us"]
+_RUNQ_NOTE = {
+    True: "from the kernel's schedstat (timing.csv runq_wait_us)",
+    False: "not reported by this kernel (runq_wait_us left NaN)",
+}
 
 
 @dataclass
@@ -182,6 +188,7 @@ class ClosedLoop:
         # a run's CPU here. On the wall clock RealtimeMode does the same for the priority.
         cv_threads = None if realtime else opencv_on_one_thread()
         in_mode = False
+        runq = RunQueueWait()
         sched: Scheduler | None = None
         grants = None
         periods = 0
@@ -206,6 +213,8 @@ class ClosedLoop:
             self.tick.last_frame = first.frame
             self.wd.start(first.arrival_ns, first.frame.seq, first.frame.t_ns)
             self.records.start()  # the tables' files open now, not in a tick's slack
+            if realtime:  # opened on the loop's thread: the file is this thread's
+                self.log.event(f"realtime: run-queue wait per tick {_RUNQ_NOTE[runq.open()]}")
             sched = Scheduler(clock, period_ns, idle=self.caps.idle)
             self.safety.arm()
             if self.operator is None:
@@ -214,11 +223,13 @@ class ClosedLoop:
             self.tick.prev_deadline_ns = sched.next_ns - period_ns
             max_periods = int(self.rp.duration_s * 1e9 / period_ns)
             while periods < max_periods:
+                runq.mark()
                 deadline, late = sched.wait_next()
                 if self.operator is not None:
                     self.operator.poll(deadline)  # at most one command, before the stages
                 rec = self.tick.step(deadline)
-                rec[IDX["start_late_us"]] = late / 1e3
+                rec[_START_LATE] = late / 1e3
+                rec[_RUNQ_WAIT] = runq.since_mark_us()  # the OS's share of any lateness
                 end = clock.now_ns()
                 skipped = sched.finish_tick(end)
                 periods += 1 + skipped
@@ -243,6 +254,7 @@ class ClosedLoop:
             try:
                 self._teardown(in_mode, mode, gcp)
             finally:
+                runq.close()
                 if cv_threads is not None:
                     cv2.setNumThreads(cv_threads)
                 signals.restore()

@@ -3,6 +3,8 @@ the hot path, and the OS's real-time measures where it grants them.
 
 RealtimeClock   hal.Clock on the monotonic clock; sleep_until is a hybrid sleep that learns
                 how late the OS wakes it and spins only that long (plus a guard).
+RunQueueWait    the loop thread's wait for a CPU while runnable, per tick (the kernel's
+                schedstat): how long the OS held a tick back.
 GcPolicy        gc.freeze() after start-up, automatic collection off, young collections only
                 when the loop hands it slack time.
 RealtimeMode    SCHED_FIFO, CPU affinity, 1 ns timer slack, single-threaded OpenCV for the
@@ -16,6 +18,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import gc
+import math
 import os
 import time
 from collections.abc import Callable
@@ -138,6 +141,56 @@ class RealtimeClock:
             "idle_lead_us": round(self.idle_lead_ns / 1e3, 1),
             "idle_skipped": self.idle_skipped,
         }
+
+
+class RunQueueWait:
+    """How long one thread has been runnable but not running (ready, waiting for the OS to
+    give it a CPU), from the kernel's /proc/thread-self/schedstat (Linux, CONFIG_SCHED_INFO).
+
+    open() on the thread to watch (the file is that thread's from then on, whoever reads it);
+    then mark() before the wait for a deadline and since_mark_us() after the tick give the
+    wait the OS imposed on that tick: a late wake-up, or a preemption inside it. Both are one
+    pread of a ~30-byte file, RT-safe. Where the kernel does not say (or before open()),
+    since_mark_us() is NaN: unknown, never 0."""
+
+    def __init__(self) -> None:
+        self._fd: int | None = None
+        self._mark_ns = -1
+
+    def open(self) -> bool:
+        """True if the kernel reports the calling thread's run-queue wait."""
+        try:
+            fd = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
+        except OSError:
+            return False
+        self._fd = fd
+        if self._read_ns() < 0:
+            self.close()
+            return False
+        return True
+
+    def _read_ns(self) -> int:
+        try:  # "cpu time ns, run-queue wait ns, time slices", read from offset 0 each time
+            return int(os.pread(self._fd, 64, 0).split()[1])
+        except (OSError, ValueError, IndexError):
+            return -1
+
+    def mark(self) -> None:
+        """Now is where the next since_mark_us() counts from. RT-safe."""
+        self._mark_ns = self._read_ns() if self._fd is not None else -1
+
+    def since_mark_us(self) -> float:
+        """Run-queue wait since mark(), us (NaN: unknown). RT-safe."""
+        if self._mark_ns < 0:
+            return math.nan
+        now = self._read_ns()
+        return (now - self._mark_ns) / 1e3 if now >= 0 else math.nan
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        self._mark_ns = -1
 
 
 class GcPolicy:

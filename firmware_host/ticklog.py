@@ -38,13 +38,17 @@ TICK_COLUMNS: tuple[str, ...] = tuple(TICK_UNITS)
 # its deadline; stages: wall time of each; tick_cpu: the loop thread's CPU time in the tick
 # (far below tick: the OS ran something else meanwhile); page_faults, ctx_switches: the loop
 # thread's page faults (minor + major) and context switches (voluntary + involuntary) in the
-# tick; latency: newest frame's capture -> the moment its command takes effect at the coils;
-# slack: next deadline - end of the tick (< 0: overran); skipped: periods skipped after it;
-# housekeeping: gc or log writing done in its slack.
+# tick; runq_wait: how long the loop thread was runnable but not running (the OS gave its CPU
+# to another) from the start of its wait for the deadline to the end of the tick (NaN: on the
+# virtual clock, or a kernel that does not say); latency: newest frame's capture -> the moment
+# its command takes effect at the coils; slack: next deadline - end of the tick (< 0:
+# overran); skipped: periods skipped after it; housekeeping: gc or log writing done in its
+# slack.
 TIMING_UNITS: dict[str, str] = {
     "tick": "-", "t_ns": "ns", "start_late_us": "us", "camera_us": "us", "track_us": "us",
     "estimate_us": "us", "control_us": "us", "actuate_us": "us", "tick_us": "us",
-    "tick_cpu_us": "us", "page_faults": "-", "ctx_switches": "-", "latency_us": "us",
+    "tick_cpu_us": "us", "page_faults": "-", "ctx_switches": "-", "runq_wait_us": "us",
+    "latency_us": "us",
     "slack_us": "us", "skipped": "-", "housekeeping_us": "us",
 }  # fmt: skip
 TIMING_COLUMNS: tuple[str, ...] = tuple(TIMING_UNITS)
@@ -64,13 +68,14 @@ IDX: dict[str, int] = {name: i for i, name in enumerate(RECORD_FIELDS)}
 N_FIELDS = len(RECORD_FIELDS)
 
 
-# The ring: 4096 records of 50 float64 = 1.6 MB whatever the run's duration (20 s at 200 Hz).
+# The ring: 4096 records of N_FIELDS float64 (53: 1.7 MB) whatever the run's duration (20 s
+# at 200 Hz).
 RING_ROWS = 4096
 # When the ring is full because spill() has had no slack to run (4096 ticks without one: the
 # loop is overrunning every deadline), new_record() writes the oldest RING_ROWS // 8 rows
 # itself, in the tick: memory stays bounded and the tick pays ~ms once per 512 ticks.
 FORCED_SPILL_ROWS = RING_ROWS // 8
-READ_CHUNK_ROWS = 16384  # rows per chunk when the log is read back (6.5 MB)
+READ_CHUNK_ROWS = 16384  # rows per chunk when the log is read back (7 MB)
 
 
 class TableView:

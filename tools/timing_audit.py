@@ -175,6 +175,10 @@ def analyse(result: LoopResult, cfg, targets: dict[str, float]) -> dict[str, obj
     }
 
 
+def _ms_or_none(us: float) -> float | None:
+    return round(float(us) / 1e3, 3) if np.isfinite(us) else None
+
+
 def miss_causes(result: LoopResult, timing, listed: int = 50) -> dict[str, object]:
     """Who lost each missed deadline, from the timing rows of the ticks that overran.
 
@@ -186,6 +190,9 @@ def miss_causes(result: LoopResult, timing, listed: int = 50) -> dict[str, objec
                  and the page faults and context switches in it. With neither, either the
                  code took that long or the machine stopped the CPU while it ran (a hypervisor
                  pause is charged to the running thread; tools.latency_probe measures those)
+    Each listed tick also says how long the OS kept the loop's thread waiting for a CPU
+    while it was runnable, before or in the tick (runq_wait_ms; None: the kernel does not
+    say): the OS's share of a late start.
     """
     tm = result.timing
     col = tm.col
@@ -216,6 +223,7 @@ def miss_causes(result: LoopResult, timing, listed: int = 50) -> dict[str, objec
                 "stages_over_budget_ms": over,
                 "page_faults": int(col("page_faults")[i]),
                 "ctx_switches": int(col("ctx_switches")[i]),
+                "runq_wait_ms": _ms_or_none(col("runq_wait_us")[i]),
                 "skipped": int(col("skipped")[i]),
                 "cause": cause,
             })  # fmt: skip

@@ -7,12 +7,12 @@ judges the loop on the ticks where it had the CPU, and says how many it set asid
   its own clock reads with its CPU time running on (the vCPU stopped from outside: this
   guest has no steal-time accounting), or, at SCHED_FIFO, as a wake-up late by more than
   the threshold.
-- Beside the probe, a sampler reads the loop thread's run-queue wait from
-  /proc/<pid>/task/<tid>/schedstat every 0.5 ms: a loop thread that was runnable but not
-  running (another real-time thread of the same priority held its CPU, as another bench or
-  test run on this shared machine does) waited on the OS, not on itself.
+- The loop logs its own thread's run-queue wait per tick (timing.csv runq_wait_us, from the
+  kernel's schedstat): a loop thread that was runnable but not running (another real-time
+  thread of the same priority held its CPU, as another bench or test run on this shared
+  machine does) waited on the OS, not on itself.
 - disturbed_ticks() marks the ticks that the OS took the CPU from (a context switch in the
-  tick, wall time beyond the thread's CPU time, a run-queue wait around it) and those that
+  tick, wall time beyond the thread's CPU time, a run-queue wait before or in it) and those that
   overlap a stall the probe saw or fall outside the probe's watch.
 """
 
@@ -31,8 +31,7 @@ SPIN_MS = 1.0
 SLEEP_MS = 4.0
 STALL_US = 200.0  # a gap or a late wake-up longer than this is a stall
 OFF_CPU_US = 50.0  # tick wall time beyond its CPU time: the thread was not running
-RUNQ_US = 100.0  # run-queue wait of the loop thread around a tick: the OS held it back
-SAMPLE_S = 0.0005
+RUNQ_US = 100.0  # run-queue wait of the loop thread before or in a tick: the OS held it back
 
 
 def _probe_until(cpu: int, stop, ready, results, fifo_priority: int | None) -> None:
@@ -42,32 +41,6 @@ def _probe_until(cpu: int, stop, ready, results, fifo_priority: int | None) -> N
     r = probe_cpu(cpu, 3600.0, STALL_US, SPIN_MS, SLEEP_MS, fifo_priority,
                   stop=lambda: stop.is_set() or os.getppid() != parent)  # fmt: skip
     results.put(r)
-
-
-def _sample_runq_until(
-    cpu: int, pid: int, tid: int, stop, ready, results, fifo_priority: int | None
-) -> None:
-    """The child process: (t_ns, run-queue wait ns) of thread tid every SAMPLE_S until stop."""
-    try:
-        os.sched_setaffinity(0, {cpu})
-        if fifo_priority is not None:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
-    except OSError:
-        pass
-    fd = os.open(f"/proc/{pid}/task/{tid}/schedstat", os.O_RDONLY)
-    t, wait = [], []
-    ready.put("runq")
-    try:
-        parent = os.getppid()
-        while not stop.is_set() and os.getppid() == parent:  # the test process may be killed
-            # "cpu time ns, run-queue wait ns, time slices"; re-read from offset 0 each time
-            fields = os.pread(fd, 128, 0).split()
-            t.append(time.monotonic_ns())
-            wait.append(int(fields[1]))
-            time.sleep(SAMPLE_S)
-    finally:
-        os.close(fd)
-    results.put({"runq_t_ns": t, "runq_wait_ns": wait})
 
 
 class MachineWatch:
@@ -80,15 +53,10 @@ class MachineWatch:
     After exit, `.stalls` is an (n, 2) int64 array of [t_start_ns, t_end_ns] on
     CLOCK_MONOTONIC and `.watched` the common interval every probe covered (None: no probe)."""
 
-    def __init__(
-        self, cpus: list[int], fifo_priority: int | None = 45, loop_tid: int | None = None
-    ) -> None:
+    def __init__(self, cpus: list[int], fifo_priority: int | None = 45) -> None:
         self.cpus = list(cpus)
         self.fifo_priority = fifo_priority
-        self.loop_tid = loop_tid  # the loop thread whose run-queue wait to sample
         self.per_cpu: list[dict] = []
-        self.runq_t_ns = np.zeros(0, np.int64)
-        self.runq_wait_ns = np.zeros(0, np.int64)
         self.stalls = np.zeros((0, 2), np.int64)
         self.watched: tuple[int, int] | None = None
 
@@ -107,15 +75,6 @@ class MachineWatch:
             )
             for c in self.cpus
         ]
-        if self.loop_tid is not None and os.path.exists("/proc/self/schedstat"):
-            self._procs.append(
-                ctx.Process(
-                    target=_sample_runq_until,
-                    args=(self.cpus[0], os.getpid(), self.loop_tid, self._stop, ready,
-                          self._results, self.fifo_priority),
-                    daemon=True,
-                )
-            )  # fmt: skip
         for p in self._procs:
             p.start()
         for _ in self._procs:  # each probe is about to watch (a spawn takes a while)
@@ -134,10 +93,6 @@ class MachineWatch:
                 if p.is_alive():
                     p.kill()
         self.per_cpu = [r for r in got if "gaps" in r]
-        for r in got:
-            if "runq_t_ns" in r:
-                self.runq_t_ns = np.asarray(r["runq_t_ns"], np.int64)
-                self.runq_wait_ns = np.asarray(r["runq_wait_ns"], np.int64)
         spans = []
         for r in self.per_cpu:
             for t_ns, gap_ns, cpu_ns in r["gaps"]:
@@ -219,14 +174,8 @@ def disturbed_ticks(timing, watch: MachineWatch, offset_ns: int, lead_ns: int, p
             idx = np.searchsorted(s[:, 0], hi, side="right") - 1  # the last starting <= hi
             ends = np.maximum.accumulate(s[:, 1])
             stalled = (idx >= 0) & (ends[np.maximum(idx, 0)] > lo)
-    waited = np.zeros(len(t_ns), bool)
-    rt, rw = watch.runq_t_ns, watch.runq_wait_ns
-    if len(rt) >= 2:
-        # the wait between the last sample before the window and the first one after it
-        i0 = np.clip(np.searchsorted(rt, lo, side="right") - 1, 0, len(rt) - 1)
-        i1 = np.clip(np.searchsorted(rt, hi, side="left"), 0, len(rt) - 1)
-        waited = rw[i1] - rw[i0] > RUNQ_US * 1e3
-        unwatched |= (lo < rt[0]) | (hi > rt[-1])
+    # NaN (a kernel without schedstat) compares False: not seen, as no sample was before
+    waited = timing.col("runq_wait_us") > RUNQ_US
     mask = switched | off_cpu | waited | stalled | unwatched
     reasons = {
         "context switch in the tick": int(switched.sum()),

@@ -29,7 +29,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -101,9 +100,7 @@ def rt_run(tmp_path_factory):
         return dev
 
     # below the loop's priority (it never delays a tick), above the render process's
-    watch = MachineWatch(
-        probe_cpus, fifo_priority=cfg.timing.fifo_priority - 5, loop_tid=threading.get_native_id()
-    )
+    watch = MachineWatch(probe_cpus, fifo_priority=cfg.timing.fifo_priority - 5)
     with pytest.MonkeyPatch.context() as mp, watch:
         mp.setattr(session, "build_devices", build)
         s, run_dir, result = session.execute(cfg, "O", tmp_path_factory.mktemp("rt"))
@@ -173,7 +170,9 @@ def test_every_stage_p99_is_within_its_budget(rt_run, judged):
         assert p99 <= budget, f"{stage} p99 {p99:.3f} ms > {budget} ms; {judged.note()}"
 
 
-def test_each_tick_logs_its_cpu_time_page_faults_and_context_switches(rt_run, judged):
+def test_each_tick_logs_its_cpu_time_page_faults_context_switches_and_run_queue_wait(
+    rt_run, judged
+):
     result = rt_run.result
     _enough_judged(judged)
     tick, cpu = result.timing.col("tick_us"), result.timing.col("tick_cpu_us")
@@ -192,6 +191,13 @@ def test_each_tick_logs_its_cpu_time_page_faults_and_context_switches(rt_run, ju
     assert np.median(cpu) >= 0.5 * np.median(tick)  # the loop thread ran its own ticks
     for v in (faults, switches):
         assert np.isfinite(v).all() and (v >= 0).all() and (v == np.round(v)).all()
+    # the OS's hold on the loop thread (runnable, not running), before or in each tick, from
+    # the kernel's schedstat where it has one (else unknown: NaN, never 0)
+    runq = result.timing.col("runq_wait_us")
+    if os.path.exists("/proc/thread-self/schedstat"):
+        assert np.isfinite(runq).all() and (runq >= 0).all()
+    else:
+        assert np.isnan(runq).all()
 
 
 def test_deadline_misses_are_at_most_a_tenth_of_a_percent(rt_run, judged):

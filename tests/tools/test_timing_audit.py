@@ -81,6 +81,8 @@ def test_each_missed_deadline_is_put_down_to_a_late_start_off_cpu_or_a_long_tick
     tm.data[:, col["ctx_switches"]] = 0.0
     tm.data[:, col["skipped"]] = 0.0
     tm.data[:, col["t_ns"]] = np.arange(n) * 10_000_000.0
+    tm.data[:, col["runq_wait_us"]] = np.nan  # a kernel that does not say ...
+    tm.data[2, col["runq_wait_us"]] = 11_500.0  # ... but for the tick the OS held back
 
     def overrun(i, late_us, stages_us, cpu_us, skipped, faults=0.0):
         row = tm.data[i]
@@ -104,6 +106,8 @@ def test_each_missed_deadline_is_put_down_to_a_late_start_off_cpu_or_a_long_tick
     # camera (1 ms budget) and track (2 ms budget) ran over; the others did not
     assert last["stages_over_budget_ms"] == {"camera": 23.0, "track": 15.0}
     assert (last["tick_ms"], last["tick_cpu_ms"], last["page_faults"]) == (38.3, 38.3, 4)
+    # the OS's share of the late start, where the kernel says it; unknown is None, not 0
+    assert [t["runq_wait_ms"] for t in m["ticks"]] == [11.5, None, None]
     assert miss_causes(r, BenchConfig().timing, listed=1)["ticks"][0]["tick"] == 2
     assert analyse(r, BenchConfig(), TARGETS)["misses_by_cause"] == m
 
