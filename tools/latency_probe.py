@@ -12,8 +12,10 @@ thread reads the clock back to back for spin_ms, then sleeps sleep_ms, over and 
                  (an interrupt storm, a higher-priority thread, or the hypervisor stopping
                  the virtual CPU). cpu_ms is the thread's own CPU time across the gap: equal
                  to the gap when the guest kernel still counted the thread as running (its
-                 vCPU was stopped from outside: the guest has no steal-time accounting),
-                 ~0 when the guest kernel ran something else.
+                 vCPU was stopped from outside, on a kernel without steal-time accounting),
+                 ~0 when the kernel ran something else, served an interrupt, or charged the
+                 time to the hypervisor as steal (CONFIG_PARAVIRT_TIME_ACCOUNTING, as on
+                 this project's 2-core test VM). At SCHED_FIFO every gap is the machine's.
     wake late    how long after the end of each sleep the thread ran again (cyclictest's
                  figure: OS and timer wake-up latency).
     machine-wide gaps on different CPUs that overlap in time: the whole machine paused.

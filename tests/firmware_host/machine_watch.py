@@ -3,10 +3,11 @@ judges the loop on the ticks where it had the CPU, and says how many it set asid
 
 - MachineWatch runs tools.latency_probe beside the run, one process per CPU the loop is not
   pinned to (so the probe never competes with the loop thread), duty-cycled low (1 ms spin
-  every 5 ms) so that it is not itself the load. It sees a stall of the machine as a gap in
-  its own clock reads with its CPU time running on (the vCPU stopped from outside: this
-  guest has no steal-time accounting), or, at SCHED_FIFO, as a wake-up late by more than
-  the threshold.
+  every 5 ms) so that it is not itself the load. At SCHED_FIFO it sees a stall of the
+  machine as a gap in its own clock reads or a wake-up late by more than the threshold
+  (nothing of an ordinary priority can take its CPU); without SCHED_FIFO, as a gap with its
+  CPU time running on (the vCPU stopped from outside, on a kernel without steal-time
+  accounting).
 - The loop logs its own thread's run-queue wait per tick (timing.csv runq_wait_us, from the
   kernel's schedstat): a loop thread that was runnable but not running (another real-time
   thread of the same priority held its CPU, as another bench or test run on this shared
@@ -93,18 +94,7 @@ class MachineWatch:
                 if p.is_alive():
                     p.kill()
         self.per_cpu = [r for r in got if "gaps" in r]
-        spans = []
-        for r in self.per_cpu:
-            for t_ns, gap_ns, cpu_ns in r["gaps"]:
-                # on CPU across the gap: the vCPU itself was stopped; off CPU: the OS ran
-                # something else on the probe's CPU, which says nothing about the loop's
-                if cpu_ns >= 0.5 * gap_ns:
-                    spans.append((t_ns, t_ns + gap_ns))
-            if r["fifo"]:  # at SCHED_FIFO a late wake-up is the machine's, not a queue's
-                for t_wake, late in r["wakes"]:
-                    if late > STALL_US * 1e3:
-                        spans.append((t_wake, t_wake + late))
-        self.stalls = np.asarray(sorted(spans), np.int64).reshape(-1, 2)
+        self.stalls = stall_spans(self.per_cpu)
         if self.per_cpu:
             self.watched = (
                 max(r["t0_ns"] for r in self.per_cpu),
@@ -114,6 +104,27 @@ class MachineWatch:
     @property
     def fifo(self) -> bool:
         return bool(self.per_cpu) and all(r["fifo"] for r in self.per_cpu)
+
+
+def stall_spans(per_cpu: list[dict]) -> np.ndarray:
+    """The machine's stalls in the probes' results (tools.latency_probe.probe_cpu): an (n, 2)
+    int64 array of [t_start_ns, t_end_ns], in time order."""
+    spans = []
+    for r in per_cpu:
+        for t_ns, gap_ns, cpu_ns in r["gaps"]:
+            # At SCHED_FIFO nothing of an ordinary priority can take the probe's CPU: every
+            # gap is the machine's (an interrupt, a kernel thread above it, the hypervisor).
+            # Its CPU time across the gap cannot tell which: a kernel with steal-time
+            # accounting (this one: CONFIG_PARAVIRT_TIME_ACCOUNTING) charges a stopped vCPU
+            # to no thread. At SCHED_OTHER only a gap with the CPU time running on is surely
+            # not another process of this machine.
+            if r["fifo"] or cpu_ns >= 0.5 * gap_ns:
+                spans.append((t_ns, t_ns + gap_ns))
+        if r["fifo"]:  # at SCHED_FIFO a late wake-up is the machine's, not a queue's
+            for t_wake, late in r["wakes"]:
+                if late > STALL_US * 1e3:
+                    spans.append((t_wake, t_wake + late))
+    return np.asarray(sorted(spans), np.int64).reshape(-1, 2)
 
 
 def loop_and_probe_cpus() -> tuple[int, list[int]]:
