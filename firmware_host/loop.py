@@ -215,7 +215,7 @@ class ClosedLoop:
             self.records.start()  # the tables' files open now, not in a tick's slack
             if realtime:  # opened on the loop's thread: the file is this thread's
                 self.log.event(f"realtime: run-queue wait per tick {_RUNQ_NOTE[runq.open()]}")
-            sched = Scheduler(clock, period_ns, idle=self.caps.idle)
+            sched = Scheduler(clock, period_ns, idle=self._idle_work(realtime))
             self.safety.arm()
             if self.operator is None:
                 self.safety.run()  # with an operator: ARMED until START
@@ -259,6 +259,22 @@ class ClosedLoop:
                     cv2.setNumThreads(cv_threads)
                 signals.restore()
         return self._result(sched, periods, grants, gcp)
+
+    def _idle_work(self, realtime: bool):
+        """What the scheduler lends its waits to on the wall clock: the simulated world's
+        catch-up (Devices.idle) and the tracker's rehearsal (timing.rehearse), in that order."""
+        world = self.caps.idle
+        if not (realtime and self.tp.rehearse):
+            return world
+        rehearse = self.tick.rehearse
+        if world is None:
+            return rehearse
+
+        def both() -> None:
+            world()
+            rehearse()
+
+        return both
 
     def _start_up(self, heading_hint_rad: float):
         """Acquire, settle, first deadline (firmware_host.startup); None if a signal came."""

@@ -53,6 +53,7 @@ class RealtimeClock:
         *,
         guard: float = 1.5,
         decay: float = 1.0 - 1.0 / 256.0,
+        idle_max_ns: int = 3_000_000,
         time_ns: Callable[[], int] = time.perf_counter_ns,
         sleep_s: Callable[[float], None] = time.sleep,
     ) -> None:
@@ -63,6 +64,9 @@ class RealtimeClock:
         self._sleep_s = sleep_s
         self.spin_min_ns = int(spin_min_ns)
         self.spin_max_ns = int(spin_max_ns)
+        # idle work's lead is its own, not the spin's: a short spin (timing.spin_max_us) must
+        # not start a longer idle work so late that it runs past the deadline
+        self.idle_max_ns = int(idle_max_ns)
         self._guard = guard
         self._decay = decay
         # start at 0.5 ms (or the bounds): the first sleeps, at start-up, teach the margin
@@ -122,12 +126,12 @@ class RealtimeClock:
         end = self.now_ns()
         took = end - now
         self.idle_ns_total += took
-        # learned up to spin_max only: one stall inside idle (the VM paused, a long catch-up)
+        # learned up to idle_max only: one stall inside idle (the VM paused, a long catch-up)
         # must not make every later wait too short for it for thousands of ticks
         self._idle_peak_ns = max(
-            float(min(took, self.spin_max_ns)), self._idle_peak_ns * self._decay
+            float(min(took, self.idle_max_ns)), self._idle_peak_ns * self._decay
         )
-        self.idle_lead_ns = min(self.spin_max_ns, int(self._guard * self._idle_peak_ns))
+        self.idle_lead_ns = min(self.idle_max_ns, int(self._guard * self._idle_peak_ns))
         return end
 
     def stats(self) -> dict[str, float]:

@@ -142,6 +142,9 @@ class TimingParams:
     sched_fifo: bool = param(True, "-", doc="ask the OS for SCHED_FIFO (the log says if granted)")
     fifo_priority: int = param(50, "-", 1, 99, "SCHED_FIFO priority of the loop thread")
     cpu_affinity: int = param(-1, "cpu", -1, 1023, "pin the loop thread to this CPU (-1: no)")
+    rehearse: bool = param(
+        False, "-", doc="tracker rehearses on the last frame in the wait before each deadline"
+    )
 
     def budget_ms(self, stage: str) -> float:
         """The p99 budget of one stage (camera, track, estimate, control, actuate, tick)."""

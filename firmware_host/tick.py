@@ -210,6 +210,14 @@ class Tick:
         rec[_CTX_SWITCHES] = ru5.ru_nvcsw - ru0.ru_nvcsw + ru5.ru_nivcsw - ru0.ru_nivcsw
         return rec
 
+    def rehearse(self) -> None:
+        """Idle work before a deadline (firmware_host.realtime.RealtimeClock lends it the wait):
+        the tracker rehearses its update on the newest frame, so that the track stage finds
+        its code and data in the caches, not gone cold over the sleep. RT-safe."""
+        f = self.last_frame
+        if f is not None and self.targeted:
+            self.tracker.rehearse(f.image)
+
     # ---- the stages ---------------------------------------------------------------------------
     def _track(self, deadline_ns: int, frame: Frame | None, rec: np.ndarray):
         """The camera's verdict (watchdog) and, on a good new frame, the measurement."""

@@ -23,9 +23,10 @@ tracker     the frames and Kalman priors of a real run of the loop (configs/sim.
                            OS still gives the core to others; at SCHED_FIFO, where allowed,
                            the core is the benchmark's alone, as the loop's is while it
                            spins before a deadline)
-              paced, warm-up  the same pace, with a (pure) mean shift on the previous frame
-                           1 ms before each update: how much of the pause's cost is the
-                           tracker's code and data gone cold
+              paced, rehearsal  the same pace, with the tracker's rehearsal on the previous
+                           frame 1 ms before each update (MSFTM.rehearse, the loop's idle work
+                           at timing.rehearse): how much of the pause's cost is the tracker's
+                           code and data gone cold
             plus the loop's own work around tracker.update in the track stage
             (predict_ahead, the camera map, the heading branch), and tools.bench_tracker's
             own "clean" frames (no prior, as it calls update), hot and with the render
@@ -64,7 +65,6 @@ from tools.challenge_suite import build
 from tracker import MSFTM, EstimatorParams, PoseEstimator
 from tracker.estimator_reference import FilterpyPoseFilter
 from tracker.heading import resolve_heading
-from tracker.mean_shift import mean_shift
 
 _MS = 1_000_000
 
@@ -257,10 +257,9 @@ def bench_tracker(config_path: str, frames: int, rounds: int) -> dict[str, objec
                 img = before(img)
             if pace_ns:
                 next_ns += pace_ns
-                if warm and i > 0:  # a pure mean shift on the last frame, 1 ms before
+                if warm and i > 0:  # the rehearsal on the last frame, 1 ms before
                     clock.sleep_until(next_ns - _MS)
-                    p_img, p_prior = seq[i - 1]
-                    mean_shift(p_img, tr._center, tr.model, tr.params)
+                    tr.rehearse(seq[i - 1][0])
                 if spin:  # busy until the next period: the core never goes to another task
                     while clock.now_ns() < next_ns:
                         pass
@@ -302,7 +301,7 @@ def bench_tracker(config_path: str, frames: int, rounds: int) -> dict[str, objec
             run("render beside", beside)
             run("paced 100 Hz", pace_ns=10 * _MS)
             run("paced 100 Hz, spinning between", pace_ns=10 * _MS, spin=True)
-            run("paced 100 Hz, warm-up mean shift 1 ms before", pace_ns=10 * _MS, warm=True)
+            run("paced 100 Hz, rehearsal 1 ms before", pace_ns=10 * _MS, warm=True)
             with _fifo() as granted:
                 if granted:
                     run("paced 100 Hz, spinning at SCHED_FIFO", pace_ns=10 * _MS, spin=True)

@@ -276,6 +276,20 @@ class MeanShift:
             self._commit(image, r)
         return r
 
+    def rehearse(self, image: np.ndarray) -> None:
+        """An update's localisation (mean shift, and MSFTM's template match) on image at the
+        track's current place and heading, its result dropped and the track unchanged: the
+        code and data the next update runs on are warm in the caches when it comes. The loop
+        lends it the wait before a deadline (timing.rehearse). RT-safe; nothing while lost."""
+        if self.model is None or self._lost:
+            return
+        start = self._center
+        if image.ndim == 3:
+            if self.projector is None:
+                return
+            image = self.projector.project_roi(image, start[0], start[1], self._roi_half)
+        self._track(image, start, self._heading)
+
     def _direction(self, r: TrackResult) -> TrackResult:
         """Resolve the end-to-end ambiguity from the motion: the swimmer swims forwards, so
         a body that keeps moving backwards along its heading has the heading the wrong way

@@ -257,4 +257,24 @@ def test_one_stall_inside_idle_work_does_not_shut_it_out_of_later_waits():
         t = max(t + PERIOD, ft.t + PERIOD)  # the next deadline after the stall
         clk.sleep_until(t, idle)
     assert clk.idle_skipped == 0  # every later wait still had room for it
-    assert clk.idle_lead_ns <= clk.spin_max_ns
+    assert clk.idle_lead_ns <= clk.idle_max_ns
+
+
+def test_idle_work_longer_than_a_short_spin_still_ends_before_the_deadline():
+    # timing.spin_max_us = 100 (a console run whose wake-up is not under test) and 1 ms of
+    # idle work (the tracker's rehearsal): the OS wakes it early enough for the work, not
+    # just for the spin, so every deadline is met exactly and no wait goes without it
+    ft = FakeTime([40 * US] * 100)
+    clk = RealtimeClock(50 * US, 100 * US, time_ns=ft.time_ns, sleep_s=ft.sleep_s)
+
+    def idle():
+        ft.t += 1000 * US
+
+    t = 0
+    for k in range(100):
+        t += PERIOD
+        clk.sleep_until(t, idle)
+        if k >= 1:  # the first wait learns the work's length (it is skipped or late once)
+            assert 0 <= clk.now_ns() - t <= 2 * US
+    assert clk.idle_lead_ns == pytest.approx(1.5 * 1001 * US, abs=2 * US)
+    assert clk.margin_ns <= 100 * US  # the spin stays as short as asked

@@ -5,6 +5,7 @@ inside fake devices at the moment under test."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 from types import SimpleNamespace
@@ -273,3 +274,28 @@ def test_ticks_csv_ends_with_the_box_columns_around_the_tracked_swimmer(tmp_path
         assert w > 0 and h > 0 and u == int(u) and v == int(v)
         x_px, y_px = cam.to_px(float(r["meas_x_mm"]), float(r["meas_y_mm"]))
         assert u <= x_px <= u + w and v <= y_px <= v + h  # the box holds the measured body
+
+
+def test_the_wait_before_a_deadline_rehearses_the_tracker_on_the_wall_clock_only(tmp_path):
+    rig = make_rig(tmp_path / "on", [*SMALL_FRAMES, "timing.rehearse=true"])
+    loop, tick = rig.loop, rig.loop.tick
+    seen: list[object] = []
+    tick.tracker = SimpleNamespace(rehearse=lambda image: seen.append(("rehearse", image)))
+    image = np.zeros((8, 8), np.uint8)
+    # the virtual clock has no waits to lend: only what the devices asked for (none here)
+    assert loop._idle_work(False) is loop.caps.idle is None
+    idle = loop._idle_work(True)
+    idle()  # no frame yet: nothing to rehearse on
+    tick.last_frame = Frame(image, 0, 1)
+    idle()
+    assert seen == [("rehearse", image)]
+    tick.targeted = False  # nothing tracked (an acquisition that failed): nothing rehearsed
+    idle()
+    assert len(seen) == 1
+    # the simulated world's catch-up first, then the rehearsal, in the same wait
+    tick.targeted = True
+    loop.caps = dataclasses.replace(loop.caps, idle=lambda: seen.append("world"))
+    loop._idle_work(True)()
+    assert seen[1:] == ["world", ("rehearse", image)]
+    off = make_rig(tmp_path / "off", SMALL_FRAMES).loop  # the default: no rehearsal
+    assert off._idle_work(True) is off.caps.idle

@@ -175,3 +175,27 @@ def test_result_converts_to_a_world_measurement(scene):
     assert m.heading_rad == pytest.approx(wrap_angle(r.heading - 0.1))
     # 10 px/mm, origin at (640, 512)
     assert CameraCalibration().to_mm(*r.center) == pytest.approx((6.0, -5.0), abs=0.05)
+
+
+def test_a_rehearsal_leaves_every_later_update_as_it_would_have_been(scene):
+    # the loop lends the wait before each deadline to tr.rehearse(last frame): the track,
+    # its template, direction, size and loss state must be those of no rehearsal at all
+    truths = swim(40, 50.0, start=(600.0, 500.0), heading0=0.4, speed_px_s=45.0,
+                  turn_rate_rad_s=1.5)  # fmt: skip
+    frames = [scene.render(t) for t in truths]
+    plain, rehearsed = MSFTM(), MSFTM()
+    bb = find_swimmer(frames[0])
+    plain.init(frames[0], bb, heading_rad=truths[0].heading)
+    rehearsed.init(frames[0], bb, heading_rad=truths[0].heading)
+    water = np.full_like(frames[0], int(np.median(frames[0])))
+    seq = frames[1:] + [water] * 12 + frames[1:4]  # the swimmer gone: lost, then searched
+    prev, lost = frames[0], []
+    for img in seq:
+        rehearsed.rehearse(prev)
+        rehearsed.rehearse(cv2.cvtColor(prev, cv2.COLOR_GRAY2BGR))  # a colour frame too
+        r = plain.update(img)
+        assert rehearsed.update(img) == r  # every field, bit for bit
+        lost.append(r.lost)
+        prev = img
+    assert not any(lost[:39]) and any(lost[39:])  # tracked, then lost (rehearsals skipped)
+    MSFTM().rehearse(frames[0])  # before init: nothing to rehearse, nothing raised
