@@ -24,8 +24,9 @@ def test_at_sched_fifo_every_gap_and_late_wake_is_the_machines():
 
 
 def test_without_sched_fifo_only_a_gap_with_its_cpu_time_running_on_is_a_stall():
-    r = _probe(False, gaps=[(5 * MS, 2 * MS, 0), (20 * MS, 2 * MS, 2 * MS)],
-               wakes=[(9 * MS, 900_000)])  # another process may have had the CPU: not one
+    r = _probe(
+        False, gaps=[(5 * MS, 2 * MS, 0), (20 * MS, 2 * MS, 2 * MS)], wakes=[(9 * MS, 900_000)]
+    )  # another process may have had the CPU: not one
     assert stall_spans([r]).tolist() == [[20 * MS, 22 * MS]]
     assert stall_spans([]).shape == (0, 2)
 
