@@ -48,8 +48,7 @@ TIMING_UNITS: dict[str, str] = {
     "tick": "-", "t_ns": "ns", "start_late_us": "us", "camera_us": "us", "track_us": "us",
     "estimate_us": "us", "control_us": "us", "actuate_us": "us", "tick_us": "us",
     "tick_cpu_us": "us", "page_faults": "-", "ctx_switches": "-", "runq_wait_us": "us",
-    "latency_us": "us",
-    "slack_us": "us", "skipped": "-", "housekeeping_us": "us",
+    "latency_us": "us", "slack_us": "us", "skipped": "-", "housekeeping_us": "us",
 }  # fmt: skip
 TIMING_COLUMNS: tuple[str, ...] = tuple(TIMING_UNITS)
 

@@ -284,14 +284,14 @@ class SwimmerRenderer:
                 np.copyto(img, clean)
             if body:
                 patch = self._body_patch(clean, poses, u0, v0, u1, v1, g)
-                if wrap and self._wraps_exactly(patch):
+                if wrap and self._noise_fits(int(patch.min()), int(patch.max())):
                     # the same in one pass, from the modular bank the frame has just read
                     # (the positive and negative banks' ROI rows are cold in the cache)
                     np.add(patch, mod[v0:v1, u0:u1], out=patch)
                 elif noisy:
                     _add_noise(patch, pos[v0:v1, u0:u1], neg[v0:v1, u0:u1], patch)
                 img[v0:v1, u0:u1] = patch
-        if p.helix_pitch_mm > 0.0:
+        if self._helix:
             seen = (2.0 * (mid.hb + mid.hw), 2.0 * mid.hw)
         else:
             seen = (2.0 * (mid.hj + 2.0 * mid.hb), 2.0 * mid.hw)
@@ -323,16 +323,15 @@ class SwimmerRenderer:
             bg.flags.writeable = False
             # the LUT is monotonic: the gained range is the LUT of the scene's range
             lo, hi = (int(lut[v]) for v in sc.background_range_u8)
-            up, down = sc.noise_max_gray
-            self._wrap_exact = lo >= down and hi + up <= 255
+            self._wrap_exact = self._noise_fits(lo, hi)
             self._gained, self._gain_key = bg, key
         return self._gained
 
-    def _wraps_exactly(self, patch: np.ndarray) -> bool:
-        """Whether patch + any noise of the bank stays within 0..255 (so the modular add is
-        the saturating one): a patch of the body composited on the water. RT-safe."""
+    def _noise_fits(self, lo: int, hi: int) -> bool:
+        """Whether gray levels lo..hi plus any noise of the bank stay within 0..255, so that
+        the modular add is the saturating one. RT-safe."""
         up, down = self.scene.noise_max_gray
-        return int(patch.min()) >= down and int(patch.max()) + up <= 255
+        return lo >= down and hi + up <= 255
 
     def _body_patch(
         self, src: np.ndarray, poses: list[BodyPose], u0: int, v0: int, u1: int, v1: int, g: float
@@ -340,7 +339,7 @@ class SwimmerRenderer:
         """The body coverage (averaged over the poses) composited on src[v0:v1, u0:u1]: a new
         uint8 patch of that ROI."""
         t_px = self.p.outline_px
-        helix = self.p.helix_pitch_mm > 0.0
+        helix = self._helix
         if t_px > 0.0 or helix:
             pitch = _TWO_PI / (max(self.p.helix_pitch_mm, 1e-3) * self._k)
             cov_b, cov_j = helix_or_outline_coverage(poses, u0, v0, u1, v1, t_px, helix, pitch)

@@ -185,11 +185,13 @@ def miss_causes(result: LoopResult, timing, listed: int = 50) -> dict[str, objec
     late start   the tick started so late that most of its lateness came before it ran: the
                  loop's thread was not running when its deadline came (OS or machine)
     off CPU      the tick ran long but the thread's CPU time in it was under half its wall
-                 time: the OS ran something else in the middle of the tick
+                 time: the OS ran something else in the middle of the tick, or (a kernel
+                 with steal-time accounting) the hypervisor stopped the CPU
     long tick    the tick ran long on CPU time; the row names the stages over their budget,
                  and the page faults and context switches in it. With neither, either the
-                 code took that long or the machine stopped the CPU while it ran (a hypervisor
-                 pause is charged to the running thread; tools.latency_probe measures those)
+                 code took that long or the machine stopped the CPU while it ran (on a kernel
+                 without steal-time accounting a hypervisor pause is charged to the running
+                 thread; tools.latency_probe measures those)
     Each listed tick also says how long the OS kept the loop's thread waiting for a CPU
     while it was runnable, before or in the tick (runq_wait_ms; None: the kernel does not
     say): the OS's share of a late start.

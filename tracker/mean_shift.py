@@ -261,9 +261,7 @@ class MeanShift:
             # no prediction given: constant velocity from the last frames
             start = (self._center[0] + self._velocity[0], self._center[1] + self._velocity[1])
         pred = prior_heading_rad if prior_heading_rad is not None else self._heading + self._turn
-        if proj is not None:
-            # only what this update reads is projected (the colour path's per-frame cost)
-            image = proj.project_roi(image, start[0], start[1], self._roi_half)
+        image = self._seen(image, start)  # what _track and _commit read
         r = self._track(image, start, pred)
         low = self._is_low(r)
         self._low = self._low + 1 if low else 0
@@ -283,12 +281,14 @@ class MeanShift:
         lends it the wait before a deadline (timing.rehearse). RT-safe; nothing while lost."""
         if self.model is None or self._lost:
             return
-        start = self._center
-        if image.ndim == 3:
-            if self.projector is None:
-                return
-            image = self.projector.project_roi(image, start[0], start[1], self._roi_half)
-        self._track(image, start, self._heading)
+        self._track(self._seen(image, self._center), self._center, self._heading)
+
+    def _seen(self, image: np.ndarray, start: tuple[float, float]) -> np.ndarray:
+        """What a localisation from start reads: a colour frame in the tracker's projection,
+        only around start (the colour path's per-frame cost); any other frame as it is."""
+        if image.ndim == 3 and self.projector is not None:
+            return self.projector.project_roi(image, start[0], start[1], self._roi_half)
+        return image
 
     def _direction(self, r: TrackResult) -> TrackResult:
         """Resolve the end-to-end ambiguity from the motion: the swimmer swims forwards, so
